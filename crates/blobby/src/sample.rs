@@ -1,1 +1,188 @@
-//! (in progress)
+//! Sampling onto grids, brick by brick.
+//!
+//! Extraction works on bricks of [`BRICK`]³ cells. A [`BrickSource`] fills a brick's
+//! `(BRICK + 1)³` node values (the field minus the iso level: negative inside), or says that
+//! the whole brick lies on one side of the surface so that it can be skipped. For a field,
+//! [`FieldSource`] asks [`Field::range`] over the brick's box first and evaluates only bricks
+//! whose range contains zero, with [`Field::values_in`] so that a metaball group visits only
+//! the elements that reach the brick: the cost grows with the surface area, not the grid volume.
+
+use crate::field::{Aabb, Field};
+use crate::grid::Grid3;
+use glam::Vec3;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Cells per brick along each axis.
+pub const BRICK: usize = 8;
+/// Nodes per brick along each axis.
+pub const BRICK_NODES: usize = BRICK + 1;
+/// Nodes per brick.
+pub const BRICK_LEN: usize = BRICK_NODES * BRICK_NODES * BRICK_NODES;
+
+/// What a source did with a brick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BrickFill {
+    /// Every node value was written.
+    Filled,
+    /// The surface cannot cross the brick; nothing was written.
+    Skip,
+}
+
+/// A grid of values, served brick by brick. Values are relative to the iso level: negative
+/// inside, and a value of exactly zero counts as outside.
+pub trait BrickSource: Sync {
+    /// The node grid (world placement of the values).
+    fn grid(&self) -> &Grid3;
+
+    /// Fills `out` (length [`BRICK_LEN`], x fastest) with the nodes of brick `b`, whose node
+    /// `(0,0,0)` is grid node `b * BRICK`. Nodes past the end of the grid may hold anything.
+    fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill;
+
+    /// The value at a grid node, for central-difference normals; indices are clamped to the grid.
+    fn node(&self, i: i64, j: i64, k: i64) -> f32;
+
+    /// The gradient at a world point where the source knows it analytically.
+    fn gradient(&self, p: Vec3) -> Option<Vec3> {
+        let _ = p;
+        None
+    }
+}
+
+/// Samples a [`Field`] on a grid, skipping bricks the surface cannot cross.
+pub struct FieldSource<'a, F: Field + ?Sized> {
+    field: &'a F,
+    grid: Grid3,
+    evaluated: AtomicU64,
+}
+
+impl<'a, F: Field + ?Sized> FieldSource<'a, F> {
+    /// Samples `field` on `grid`.
+    pub fn new(field: &'a F, grid: Grid3) -> Self {
+        Self {
+            field,
+            grid,
+            evaluated: AtomicU64::new(0),
+        }
+    }
+
+    /// Number of field evaluations made so far (the "cells evaluated" of the benchmarks).
+    pub fn evaluated(&self) -> u64 {
+        self.evaluated.load(Ordering::Relaxed)
+    }
+
+    fn brick_box(&self, b: [u32; 3]) -> Aabb {
+        let lo = [0, 1, 2].map(|a| (b[a] as usize * BRICK) as f32);
+        let hi = [0, 1, 2]
+            .map(|a| ((b[a] as usize * BRICK + BRICK).min(self.grid.dims[a] as usize - 1)) as f32);
+        Aabb::new(
+            self.grid.position(lo[0], lo[1], lo[2]),
+            self.grid.position(hi[0], hi[1], hi[2]),
+        )
+    }
+}
+
+thread_local! {
+    static POINTS: std::cell::RefCell<Vec<Vec3>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
+    fn grid(&self) -> &Grid3 {
+        &self.grid
+    }
+
+    fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
+        let bx = self.brick_box(b);
+        let r = self.field.range(&bx);
+        // Zero counts as outside: a brick whose values are all >= 0 or all < 0 has no surface.
+        if r.lo >= 0.0 || r.hi < 0.0 {
+            return BrickFill::Skip;
+        }
+        let g = &self.grid;
+        let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
+        POINTS.with(|pts| {
+            let mut pts = pts.borrow_mut();
+            pts.clear();
+            for z in 0..BRICK_NODES {
+                for y in 0..BRICK_NODES {
+                    for x in 0..BRICK_NODES {
+                        // Nodes past the grid are clamped onto its last node.
+                        let i = (base[0] + x).min(g.dims[0] as usize - 1);
+                        let j = (base[1] + y).min(g.dims[1] as usize - 1);
+                        let k = (base[2] + z).min(g.dims[2] as usize - 1);
+                        pts.push(g.position(i as f32, j as f32, k as f32));
+                    }
+                }
+            }
+            self.field.values_in(&bx, &pts, out);
+        });
+        self.evaluated
+            .fetch_add(BRICK_LEN as u64, Ordering::Relaxed);
+        BrickFill::Filled
+    }
+
+    fn node(&self, i: i64, j: i64, k: i64) -> f32 {
+        let c = |v: i64, a: usize| v.clamp(0, self.grid.dims[a] as i64 - 1) as f32;
+        self.field
+            .value(self.grid.position(c(i, 0), c(j, 1), c(k, 2)))
+    }
+
+    fn gradient(&self, p: Vec3) -> Option<Vec3> {
+        Some(self.field.gradient(p))
+    }
+}
+
+/// A dense array of node values (x fastest), already relative to the iso level.
+pub struct DenseSource<'a> {
+    grid: Grid3,
+    values: &'a [f32],
+}
+
+impl<'a> DenseSource<'a> {
+    /// Wraps `values` (length = node count of `grid`).
+    pub fn new(grid: Grid3, values: &'a [f32]) -> Option<Self> {
+        (values.len() as u64 == grid.node_count()).then_some(Self { grid, values })
+    }
+}
+
+impl BrickSource for DenseSource<'_> {
+    fn grid(&self) -> &Grid3 {
+        &self.grid
+    }
+
+    fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
+        let d = self.grid.dims.map(|v| v as usize);
+        let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
+        let mut inside = false;
+        let mut outside = false;
+        for z in 0..BRICK_NODES {
+            let k = (base[2] + z).min(d[2] - 1);
+            for y in 0..BRICK_NODES {
+                let j = (base[1] + y).min(d[1] - 1);
+                let row = (j + d[1] * k) * d[0];
+                let o = (y + BRICK_NODES * z) * BRICK_NODES;
+                for x in 0..BRICK_NODES {
+                    let i = (base[0] + x).min(d[0] - 1);
+                    let v = self.values[row + i];
+                    out[o + x] = v;
+                    inside |= v < 0.0;
+                    outside |= v >= 0.0;
+                }
+            }
+        }
+        if inside && outside {
+            BrickFill::Filled
+        } else {
+            BrickFill::Skip
+        }
+    }
+
+    fn node(&self, i: i64, j: i64, k: i64) -> f32 {
+        let d = self.grid.dims.map(|v| v as i64);
+        let (i, j, k) = (
+            i.clamp(0, d[0] - 1),
+            j.clamp(0, d[1] - 1),
+            k.clamp(0, d[2] - 1),
+        );
+        self.values[(i + d[0] * (j + d[1] * k)) as usize]
+    }
+}

@@ -1,1 +1,518 @@
-//! (in progress)
+//! Isosurface extraction: Marching Cubes 33 (topologically correct with respect to the
+//! trilinear interpolant) and the classic Marching Cubes rule, over bricked grids.
+//!
+//! [`extract`] runs over any [`BrickSource`]: bricks are filled in parallel, each polygonised
+//! on its own with vertices shared by grid edge, and the bricks' vertices are then joined by a
+//! rule: a vertex on a grid edge belongs to the brick that holds the edge's lower node
+//! (half-open bricks), so seams between bricks are exact and the output does not depend on
+//! the number of threads.
+//!
+//! Guarantees (both methods): every grid edge's vertex is made once and shared; no duplicate
+//! and no zero-area triangles; triangles counter-clockwise seen from outside (the field is
+//! negative inside); the mesh is watertight and 2-manifold whenever the surface stays inside
+//! the grid. With [`Method::Mc33`] the mesh also has the topology of the trilinear
+//! interpolant's isosurface in every cell (see [`cell`]).
+
+pub mod cell;
+
+use crate::field::Field;
+use crate::grid::{CORNERS, EDGE_AXIS, EDGES, Grid3, GridError, Resolution, human_bytes};
+use crate::mesh::Mesh;
+use crate::sample::{BRICK, BRICK_LEN, BRICK_NODES, BrickFill, BrickSource, FieldSource};
+use cell::{CellPolygons, CellRule};
+use glam::Vec3;
+use rayon::prelude::*;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+/// Polygonisation method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Method {
+    /// Marching Cubes 33 (Chernyaev), with the asymptotic decider on faces and the interior
+    /// test inside cells.
+    #[default]
+    Mc33,
+    /// Classic Marching Cubes (Lorensen and Cline): one fixed triangulation per sign
+    /// configuration, with inside corners never joined across an ambiguous face (so that
+    /// neighbouring cells agree and the mesh stays closed).
+    Classic,
+}
+
+/// How vertex normals are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum NormalMode {
+    /// The field's analytic gradient (central differences on the grid for sampled data).
+    #[default]
+    Gradient,
+    /// Central differences of the sampled grid, interpolated along the edge.
+    Grid,
+    /// Area-weighted face normals.
+    Faces,
+    /// No normals.
+    None,
+}
+
+/// A progress callback: `(bricks done, bricks in all)`.
+pub type Progress = Arc<dyn Fn(u64, u64) + Send + Sync>;
+
+/// Extraction settings.
+#[derive(Clone)]
+pub struct ExtractOptions {
+    /// Method.
+    pub method: Method,
+    /// Normals.
+    pub normals: NormalMode,
+    /// Refuse grids whose bookkeeping or output would need more bytes than this.
+    pub memory_limit: u64,
+    /// Called now and then from worker threads.
+    pub progress: Option<Progress>,
+    /// Set to true to stop early with [`ExtractError::Cancelled`].
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+impl Default for ExtractOptions {
+    fn default() -> Self {
+        Self {
+            method: Method::Mc33,
+            normals: NormalMode::Gradient,
+            memory_limit: 16 << 30,
+            progress: None,
+            cancel: None,
+        }
+    }
+}
+
+impl std::fmt::Debug for ExtractOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ExtractOptions")
+            .field("method", &self.method)
+            .field("normals", &self.normals)
+            .field("memory_limit", &self.memory_limit)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Extraction errors.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ExtractError {
+    /// The grid could not be made.
+    #[error(transparent)]
+    Grid(#[from] GridError),
+    /// The output would not fit in 32-bit indices.
+    #[error(
+        "the mesh would have {0} vertices, more than 32-bit indices allow; use a coarser resolution"
+    )]
+    TooManyVertices(u64),
+    /// Stopped by the caller.
+    #[error("extraction cancelled")]
+    Cancelled,
+}
+
+/// Counters from one extraction.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ExtractStats {
+    /// Cells of the grid.
+    pub cells: u64,
+    /// Bricks whose nodes were filled.
+    pub active_bricks: u64,
+    /// Field evaluations (nodes filled).
+    pub evaluated: u64,
+    /// Cells crossed by the surface.
+    pub surface_cells: u64,
+}
+
+/// Samples `field` at `res` (one cell of margin around its bounds) and extracts its zero set.
+pub fn extract_field<F: Field + ?Sized>(
+    field: &F,
+    res: Resolution,
+    opts: &ExtractOptions,
+) -> Result<Mesh, ExtractError> {
+    extract_field_stats(field, res, opts).map(|(m, _)| m)
+}
+
+/// [`extract_field`] with counters.
+pub fn extract_field_stats<F: Field + ?Sized>(
+    field: &F,
+    res: Resolution,
+    opts: &ExtractOptions,
+) -> Result<(Mesh, ExtractStats), ExtractError> {
+    let grid = Grid3::fit(&field.bounds(), res, 1)?;
+    let src = FieldSource::new(field, grid);
+    let (mesh, mut stats) = extract(&src, opts)?;
+    stats.evaluated = src.evaluated();
+    Ok((mesh, stats))
+}
+
+struct BrickMesh {
+    brick: [u32; 3],
+    positions: Vec<Vec3>,
+    /// Global edge key (`node * 3 + axis`) per vertex, `u64::MAX` for added vertices.
+    keys: Vec<u64>,
+    /// Parameter along the edge per vertex.
+    ts: Vec<f32>,
+    tris: Vec<[u32; 3]>,
+    /// (key, local index) of the vertices this brick owns that lie on its lower faces, sorted.
+    shared: Vec<(u64, u32)>,
+    owned: Vec<bool>,
+    surface_cells: u64,
+}
+
+struct Worker {
+    nodes: Vec<f32>,
+    slots: Vec<(u32, u32)>,
+    stamp: u32,
+    cell: CellPolygons,
+}
+
+impl Worker {
+    fn new() -> Self {
+        Self {
+            nodes: vec![0.0; BRICK_LEN],
+            slots: vec![(0, 0); BRICK_LEN * 3],
+            stamp: 0,
+            cell: CellPolygons::default(),
+        }
+    }
+}
+
+fn brick_dims(grid: &Grid3) -> [u32; 3] {
+    grid.cells().map(|c| c.div_ceil(BRICK as u32))
+}
+
+fn check_memory(grid: &Grid3, limit: u64) -> Result<(), GridError> {
+    let nb = brick_dims(grid);
+    let table = nb.iter().map(|&n| n as f64).product::<f64>() * 4.0;
+    if table > limit as f64 || grid.node_count() > (1u64 << 62) {
+        return Err(GridError::TooLarge {
+            dims: grid.dims.map(|d| d as u64),
+            needed: human_bytes(table.max(grid.node_count() as f64 * 4.0 / 512.0)),
+            limit: human_bytes(limit as f64),
+        });
+    }
+    Ok(())
+}
+
+/// Extracts the zero set of `src` (negative inside).
+pub fn extract(
+    src: &dyn BrickSource,
+    opts: &ExtractOptions,
+) -> Result<(Mesh, ExtractStats), ExtractError> {
+    let grid = *src.grid();
+    check_memory(&grid, opts.memory_limit)?;
+    let nb = brick_dims(&grid);
+    let rule = match opts.method {
+        Method::Mc33 => CellRule::Mc33,
+        Method::Classic => CellRule::Classic,
+    };
+    let total = nb.iter().map(|&n| n as u64).product::<u64>();
+    let done = AtomicU64::new(0);
+    // Bricks in z-slabs of whole rows, for parallel work in a fixed order.
+    let rows: Vec<[u32; 2]> = (0..nb[2])
+        .flat_map(|z| (0..nb[1]).map(move |y| [y, z]))
+        .collect();
+    let cancelled = || {
+        opts.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    };
+    let per_row: Vec<Vec<BrickMesh>> = rows
+        .par_iter()
+        .map_init(Worker::new, |w, &[y, z]| {
+            let mut out = Vec::new();
+            if cancelled() {
+                return out;
+            }
+            for x in 0..nb[0] {
+                if let Some(bm) = brick_mesh(src, &grid, [x, y, z], rule, w) {
+                    out.push(bm);
+                }
+            }
+            let d = done.fetch_add(nb[0] as u64, Ordering::Relaxed) + nb[0] as u64;
+            if let Some(p) = &opts.progress {
+                p(d, total);
+            }
+            out
+        })
+        .collect();
+    if cancelled() {
+        return Err(ExtractError::Cancelled);
+    }
+    let bricks: Vec<BrickMesh> = per_row.into_iter().flatten().collect();
+    let mut stats = ExtractStats {
+        cells: grid.cells().iter().map(|&c| c as u64).product(),
+        active_bricks: bricks.len() as u64,
+        evaluated: bricks.len() as u64 * BRICK_LEN as u64,
+        surface_cells: bricks.iter().map(|b| b.surface_cells).sum(),
+    };
+    let mesh = merge(&bricks, nb, &grid, src, opts)?;
+    stats.active_bricks = bricks.len() as u64;
+    Ok((mesh, stats))
+}
+
+fn brick_mesh(
+    src: &dyn BrickSource,
+    grid: &Grid3,
+    b: [u32; 3],
+    rule: CellRule,
+    w: &mut Worker,
+) -> Option<BrickMesh> {
+    if src.fill(b, &mut w.nodes) == BrickFill::Skip {
+        return None;
+    }
+    w.stamp = w.stamp.wrapping_add(1);
+    if w.stamp == 0 {
+        w.slots.iter_mut().for_each(|s| *s = (0, 0));
+        w.stamp = 1;
+    }
+    let base = b.map(|v| v as usize * BRICK);
+    let cells = grid.cells().map(|c| c as usize);
+    let lim = [0, 1, 2].map(|a| (cells[a] - base[a]).min(BRICK));
+    let dims = grid.dims.map(|d| d as u64);
+    let mut bm = BrickMesh {
+        brick: b,
+        positions: Vec::new(),
+        keys: Vec::new(),
+        ts: Vec::new(),
+        tris: Vec::new(),
+        shared: Vec::new(),
+        owned: Vec::new(),
+        surface_cells: 0,
+    };
+    let n = BRICK_NODES;
+    let mut local = [0u32; 12];
+    for z in 0..lim[2] {
+        for y in 0..lim[1] {
+            for x in 0..lim[0] {
+                let v: [f32; 8] = std::array::from_fn(|c| {
+                    let o = CORNERS[c];
+                    w.nodes
+                        [(x + o[0] as usize) + n * ((y + o[1] as usize) + n * (z + o[2] as usize))]
+                });
+                let ntri = w.cell.build(&v, rule);
+                if ntri == 0 {
+                    continue;
+                }
+                bm.surface_cells += 1;
+                let extra_base = bm.positions.len() as u32;
+                for (i, &p) in w.cell.extra.iter().enumerate() {
+                    let _ = i;
+                    bm.positions.push(grid.position(
+                        (base[0] + x) as f32 + p.x,
+                        (base[1] + y) as f32 + p.y,
+                        (base[2] + z) as f32 + p.z,
+                    ));
+                    bm.keys.push(u64::MAX);
+                    bm.ts.push(0.0);
+                    bm.owned.push(true);
+                }
+                let mut used = 0u16;
+                for t in &w.cell.tris {
+                    for &r in t {
+                        if r < 12 {
+                            used |= 1 << r;
+                        }
+                    }
+                }
+                for e in 0..12 {
+                    if used & (1 << e) == 0 {
+                        continue;
+                    }
+                    let o = CORNERS[EDGES[e][0]];
+                    let ln = [x + o[0] as usize, y + o[1] as usize, z + o[2] as usize];
+                    let axis = EDGE_AXIS[e];
+                    let slot = (ln[0] + n * (ln[1] + n * ln[2])) * 3 + axis;
+                    if w.slots[slot].0 == w.stamp {
+                        local[e] = w.slots[slot].1;
+                        continue;
+                    }
+                    let idx = bm.positions.len() as u32;
+                    w.slots[slot] = (w.stamp, idx);
+                    local[e] = idx;
+                    let g = [0, 1, 2].map(|a| (base[a] + ln[a]) as u64);
+                    let key = (g[0] + dims[0] * (g[1] + dims[1] * g[2])) * 3 + axis as u64;
+                    let p = w.cell.points[e];
+                    bm.positions.push(grid.position(
+                        (base[0] + x) as f32 + p.x,
+                        (base[1] + y) as f32 + p.y,
+                        (base[2] + z) as f32 + p.z,
+                    ));
+                    bm.keys.push(key);
+                    bm.ts.push(w.cell.t[e]);
+                    let owned = ln.iter().all(|&c| c < BRICK);
+                    bm.owned.push(owned);
+                    if owned && ln.contains(&0) {
+                        bm.shared.push((key, idx));
+                    }
+                }
+                for t in &w.cell.tris {
+                    bm.tris.push(t.map(|r| {
+                        if r < 12 {
+                            local[r as usize]
+                        } else {
+                            extra_base + (r as u32 - 12)
+                        }
+                    }));
+                }
+            }
+        }
+    }
+    // Shared entries carry the vertex's rank among the brick's owned vertices.
+    let mut rank = Vec::with_capacity(bm.owned.len());
+    let mut r = 0u32;
+    for &o in &bm.owned {
+        rank.push(r);
+        r += o as u32;
+    }
+    for s in &mut bm.shared {
+        s.1 = rank[s.1 as usize];
+    }
+    bm.shared.sort_unstable();
+    (!bm.tris.is_empty()).then_some(bm)
+}
+
+fn merge(
+    bricks: &[BrickMesh],
+    nb: [u32; 3],
+    grid: &Grid3,
+    src: &dyn BrickSource,
+    opts: &ExtractOptions,
+) -> Result<Mesh, ExtractError> {
+    let nbu = nb.map(|v| v as usize);
+    let mut slot = vec![u32::MAX; nbu[0] * nbu[1] * nbu[2]];
+    let mut offsets = Vec::with_capacity(bricks.len());
+    let mut total = 0u64;
+    for (i, b) in bricks.iter().enumerate() {
+        let br = b.brick.map(|v| v as usize);
+        slot[br[0] + nbu[0] * (br[1] + nbu[1] * br[2])] = i as u32;
+        offsets.push(total);
+        total += b.owned.iter().filter(|&&o| o).count() as u64;
+    }
+    if total > u32::MAX as u64 {
+        return Err(ExtractError::TooManyVertices(total));
+    }
+    // Global index of every local vertex, brick by brick.
+    let dims = grid.dims.map(|d| d as u64);
+    let maps: Vec<Vec<u32>> = bricks
+        .par_iter()
+        .zip(offsets.par_iter())
+        .map(|(b, &off)| {
+            let mut rank = off as u32;
+            let mut map = Vec::with_capacity(b.keys.len());
+            for (i, &key) in b.keys.iter().enumerate() {
+                if b.owned[i] {
+                    map.push(rank);
+                    rank += 1;
+                    continue;
+                }
+                let node = key / 3;
+                let g = [
+                    node % dims[0],
+                    (node / dims[0]) % dims[1],
+                    node / (dims[0] * dims[1]),
+                ];
+                let ob = g.map(|c| (c / BRICK as u64) as usize);
+                let oi = slot[ob[0] + nbu[0] * (ob[1] + nbu[1] * ob[2])];
+                let found = bricks.get(oi as usize).and_then(|o| {
+                    o.shared
+                        .binary_search_by_key(&key, |s| s.0)
+                        .ok()
+                        .map(|k| o.shared[k].1)
+                });
+                let r = found.expect("the owner brick of a crossed edge always makes its vertex");
+                map.push(offsets[oi as usize] as u32 + r);
+            }
+            map
+        })
+        .collect();
+    let mut mesh = Mesh::new();
+    mesh.positions.reserve(total as usize);
+    for b in bricks {
+        for (i, p) in b.positions.iter().enumerate() {
+            if b.owned[i] {
+                mesh.positions.push(p.to_array());
+            }
+        }
+    }
+    for (b, map) in bricks.iter().zip(&maps) {
+        mesh.triangles
+            .extend(b.tris.iter().map(|t| t.map(|r| map[r as usize])));
+    }
+    // Normals.
+    match opts.normals {
+        NormalMode::None => {}
+        NormalMode::Faces => crate::mesh::face_normals_into(&mut mesh),
+        mode => {
+            let mut normals: Vec<[f32; 3]> = Vec::with_capacity(mesh.positions.len());
+            let per: Vec<Vec<[f32; 3]>> = bricks
+                .par_iter()
+                .map(|b| {
+                    (0..b.keys.len())
+                        .filter(|&i| b.owned[i])
+                        .map(|i| vertex_normal(src, grid, b, i, mode).to_array())
+                        .collect()
+                })
+                .collect();
+            per.into_iter().for_each(|v| normals.extend(v));
+            // Added vertices and vanishing gradients: fall back to face normals.
+            if normals.iter().any(|n| n == &[0.0; 3]) {
+                let mut fm = Mesh {
+                    positions: mesh.positions.clone(),
+                    normals: Vec::new(),
+                    triangles: mesh.triangles.clone(),
+                };
+                crate::mesh::face_normals_into(&mut fm);
+                for (n, f) in normals.iter_mut().zip(fm.normals) {
+                    if n == &[0.0; 3] {
+                        *n = f;
+                    }
+                }
+            }
+            mesh.normals = normals;
+        }
+    }
+    Ok(mesh)
+}
+
+fn vertex_normal(
+    src: &dyn BrickSource,
+    grid: &Grid3,
+    b: &BrickMesh,
+    i: usize,
+    mode: NormalMode,
+) -> Vec3 {
+    let key = b.keys[i];
+    if key == u64::MAX {
+        return Vec3::ZERO;
+    }
+    if mode == NormalMode::Gradient {
+        if let Some(g) = src.gradient(b.positions[i]) {
+            return g.normalize_or_zero();
+        }
+    }
+    let dims = grid.dims.map(|d| d as u64);
+    let node = key / 3;
+    let axis = (key % 3) as usize;
+    let g = [
+        node % dims[0],
+        (node / dims[0]) % dims[1],
+        node / (dims[0] * dims[1]),
+    ]
+    .map(|c| c as i64);
+    let cd = |p: [i64; 3]| {
+        let mut v = Vec3::ZERO;
+        for a in 0..3 {
+            let mut hi = p;
+            let mut lo = p;
+            hi[a] += 1;
+            lo[a] -= 1;
+            v[a] = (src.node(hi[0], hi[1], hi[2]) - src.node(lo[0], lo[1], lo[2]))
+                / (2.0 * grid.spacing[a]);
+        }
+        v
+    };
+    let mut g1 = g;
+    g1[axis] += 1;
+    let t = b.ts[i];
+    (cd(g) * (1.0 - t) + cd(g1) * t).normalize_or_zero()
+}

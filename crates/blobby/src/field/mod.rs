@@ -1,1 +1,112 @@
-//! (in progress)
+//! Scalar fields: the [`Field`] trait, metaball groups, signed-distance primitives, CSG and
+//! transforms.
+//!
+//! **Sign convention.** Every field in blobby is negative inside the surface, positive
+//! outside, and the surface is its zero set. A metaball group's field is
+//! `threshold - sum(contributions)`; an SDF is a signed distance.
+
+mod aabb;
+mod meta;
+mod ops;
+mod sdf;
+
+pub use aabb::{Aabb, Interval};
+pub use meta::{Kernel, MetaElement, MetaGroup, MetaGroupField, MetaKind};
+pub use ops::{Csg, CsgOp, Transformed};
+pub use sdf::Sdf;
+
+use glam::Vec3;
+
+/// A scalar field over 3D space, negative inside.
+///
+/// Implementations must be cheap to share between threads. The bulk entry point
+/// [`Field::values_in`] is what samplers call: one dynamic dispatch per batch of points.
+pub trait Field: Send + Sync {
+    /// The value at `p`.
+    fn value(&self, p: Vec3) -> f32;
+
+    /// The gradient at `p` (pointing outward, since inside is negative). The default uses
+    /// central differences with a step of `1e-3` of the bounding box's diagonal.
+    fn gradient(&self, p: Vec3) -> Vec3 {
+        let b = self.bounds();
+        let d = if b.is_finite() {
+            b.size().length()
+        } else {
+            1.0
+        };
+        let h = (d * 1e-4).max(1e-5);
+        Vec3::new(
+            self.value(p + Vec3::X * h) - self.value(p - Vec3::X * h),
+            self.value(p + Vec3::Y * h) - self.value(p - Vec3::Y * h),
+            self.value(p + Vec3::Z * h) - self.value(p - Vec3::Z * h),
+        ) / (2.0 * h)
+    }
+
+    /// A box outside which the field is positive (the surface cannot be there).
+    /// It may be infinite (an SDF plane, say).
+    fn bounds(&self) -> Aabb;
+
+    /// A conservative range of the values over the box `b`: every value of the field at a
+    /// point of `b` lies within it.
+    fn range(&self, b: &Aabb) -> Interval;
+
+    /// Values at many points; `out.len() == points.len()`.
+    fn values(&self, points: &[Vec3], out: &mut [f32]) {
+        for (o, &p) in out.iter_mut().zip(points) {
+            *o = self.value(p);
+        }
+    }
+
+    /// Values at many points that all lie inside `region`. Implementations use the region
+    /// to visit only the parts of the field that reach it (metaball groups gather the
+    /// elements whose support overlaps `region` once per call).
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+        let _ = region;
+        self.values(points, out);
+    }
+}
+
+impl<F: Field + ?Sized> Field for Box<F> {
+    fn value(&self, p: Vec3) -> f32 {
+        (**self).value(p)
+    }
+    fn gradient(&self, p: Vec3) -> Vec3 {
+        (**self).gradient(p)
+    }
+    fn bounds(&self) -> Aabb {
+        (**self).bounds()
+    }
+    fn range(&self, b: &Aabb) -> Interval {
+        (**self).range(b)
+    }
+    fn values(&self, points: &[Vec3], out: &mut [f32]) {
+        (**self).values(points, out)
+    }
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+        (**self).values_in(region, points, out)
+    }
+}
+
+impl<F: Field + ?Sized> Field for std::sync::Arc<F> {
+    fn value(&self, p: Vec3) -> f32 {
+        (**self).value(p)
+    }
+    fn gradient(&self, p: Vec3) -> Vec3 {
+        (**self).gradient(p)
+    }
+    fn bounds(&self) -> Aabb {
+        (**self).bounds()
+    }
+    fn range(&self, b: &Aabb) -> Interval {
+        (**self).range(b)
+    }
+    fn values(&self, points: &[Vec3], out: &mut [f32]) {
+        (**self).values(points, out)
+    }
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+        (**self).values_in(region, points, out)
+    }
+}
+
+/// A boxed, shareable field.
+pub type BoxedField = Box<dyn Field>;

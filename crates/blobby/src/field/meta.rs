@@ -1,0 +1,584 @@
+//! Metaball groups: Blinn's blobby model, Wyvill's soft objects, the Osaka (Nishimura)
+//! metaballs, an inverse-square field and Blender's field, over five element types.
+//!
+//! Every element contributes `s * k(u)` where `u = |d|^2 / radius^2`, `d` is the element's
+//! distance vector (below), `s` its signed strength and `k` the kernel's profile, which falls
+//! to zero at `u = support^2`. The group's field is `threshold - sum(contributions)`.
+//!
+//! Distance vector `d` for a point `l` in the element's frame (`l = inverse(rotation) * (p - center)`):
+//! - ball: `d = l`;
+//! - capsule (tube): `d = (l.x - clamp(l.x, -size.x, size.x), l.y, l.z)`;
+//! - plane: x and y clamped to `[-size.x, size.x]`, `[-size.y, size.y]`;
+//! - cube: x, y, z clamped to the half-extents `size`;
+//! - ellipsoid: `d = l / size`.
+//!
+//! This is Blender's definition of its meta elements: with [`Kernel::Blender`] (`k = (1-u)^3`,
+//! `s = min(stiffness, 10)`, negated for a negative element) a scene made in Blender gives the
+//! same surface. An isolated ball's surface is at `radius * sqrt(1 - (threshold/s)^(1/3))`.
+
+use super::{Aabb, Field, Interval};
+use glam::{Mat3, Quat, Vec3};
+use std::cell::RefCell;
+
+/// The radial profile of a metaball element, as a function of `u = r^2 / radius^2`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Kernel {
+    /// Blender: `k = (1 - u)^3` for `u < 1`.
+    Blender,
+    /// Blinn's Gaussian blobby model `exp(-B u)`, shifted and rescaled so that it is 1 at the
+    /// centre and 0 at `u = 1` (the cut-off radius is `radius`): `(e^{-Bu} - e^{-B}) / (1 - e^{-B})`.
+    Blinn {
+        /// Blinn's blobbiness `B > 0`: larger is tighter.
+        blobbiness: f32,
+    },
+    /// Wyvill's soft objects: `1 - 4/9 t^6 + 17/9 t^4 - 22/9 t^2`, `t^2 = u < 1`.
+    Wyvill,
+    /// Nishimura's (Osaka) piecewise quadratic metaballs: `1 - 3 t^2` for `t <= 1/3`,
+    /// `3/2 (1 - t)^2` for `1/3 <= t <= 1`.
+    Osaka,
+    /// The inverse-square field `radius^2 / r^2`, minus its value at the cut-off `cutoff * radius`
+    /// so that it reaches zero there; `u` is clamped to at least `1e-6` at the centre.
+    InverseSquare {
+        /// Cut-off distance in units of `radius` (> 1).
+        cutoff: f32,
+    },
+}
+
+impl Kernel {
+    /// Support radius in units of the element's radius.
+    pub fn support(&self) -> f32 {
+        match *self {
+            Kernel::InverseSquare { cutoff } => cutoff,
+            _ => 1.0,
+        }
+    }
+
+    /// The profile `k(u)` and its derivative `dk/du`; zero beyond the support.
+    #[inline]
+    pub fn eval(&self, u: f32) -> (f32, f32) {
+        match *self {
+            Kernel::Blender => {
+                if u >= 1.0 {
+                    return (0.0, 0.0);
+                }
+                let q = 1.0 - u;
+                (q * q * q, -3.0 * q * q)
+            }
+            Kernel::Wyvill => {
+                if u >= 1.0 {
+                    return (0.0, 0.0);
+                }
+                let u2 = u * u;
+                (
+                    1.0 - 4.0 / 9.0 * u2 * u + 17.0 / 9.0 * u2 - 22.0 / 9.0 * u,
+                    -4.0 / 3.0 * u2 + 34.0 / 9.0 * u - 22.0 / 9.0,
+                )
+            }
+            Kernel::Blinn { blobbiness: b } => {
+                if u >= 1.0 {
+                    return (0.0, 0.0);
+                }
+                let e1 = (-b).exp();
+                let norm = 1.0 / (1.0 - e1);
+                let e = (-b * u).exp();
+                ((e - e1) * norm, -b * e * norm)
+            }
+            Kernel::Osaka => {
+                if u >= 1.0 {
+                    return (0.0, 0.0);
+                }
+                if u <= 1.0 / 9.0 {
+                    (1.0 - 3.0 * u, -3.0)
+                } else {
+                    let t = u.sqrt();
+                    (1.5 * (1.0 - t) * (1.0 - t), -1.5 * (1.0 - t) / t)
+                }
+            }
+            Kernel::InverseSquare { cutoff } => {
+                let c2 = cutoff * cutoff;
+                if u >= c2 {
+                    return (0.0, 0.0);
+                }
+                let uc = u.max(1e-6);
+                let d = if u < 1e-6 { 0.0 } else { -1.0 / (uc * uc) };
+                (1.0 / uc - 1.0 / c2, d)
+            }
+        }
+    }
+}
+
+/// The five meta element types.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MetaKind {
+    /// A point.
+    Ball,
+    /// A segment along local x, half-length `size.x` (Blender's capsule/tube).
+    Capsule,
+    /// A rectangle in local xy, half-extents `size.x` by `size.y`.
+    Plane,
+    /// An ellipsoid with semi-axis factors `size`.
+    Ellipsoid,
+    /// A box with half-extents `size`.
+    Cube,
+}
+
+/// One metaball element.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MetaElement {
+    /// Type.
+    pub kind: MetaKind,
+    /// Centre in world units.
+    pub center: Vec3,
+    /// Orientation of the element's frame.
+    pub rotation: Quat,
+    /// Radius of influence (world units).
+    pub radius: f32,
+    /// Strength; Blender caps it at 10.
+    pub stiffness: f32,
+    /// Type-specific sizes (see the module docs).
+    pub size: Vec3,
+    /// A negative element subtracts its contribution.
+    pub negative: bool,
+}
+
+impl MetaElement {
+    /// Blender's defaults for an element of `kind` at `center`: radius 2, stiffness 2, sizes 1
+    /// (ellipsoid 1.2, 0.8, 1.0).
+    pub fn new(kind: MetaKind, center: Vec3) -> Self {
+        let size = if kind == MetaKind::Ellipsoid {
+            Vec3::new(1.2, 0.8, 1.0)
+        } else {
+            Vec3::ONE
+        };
+        Self {
+            kind,
+            center,
+            rotation: Quat::IDENTITY,
+            radius: 2.0,
+            stiffness: 2.0,
+            size,
+            negative: false,
+        }
+    }
+
+    /// A ball with Blender's default stiffness.
+    pub fn ball(center: Vec3, radius: f32) -> Self {
+        Self {
+            radius,
+            ..Self::new(MetaKind::Ball, center)
+        }
+    }
+
+    /// Signed strength `s`.
+    pub fn strength(&self) -> f32 {
+        let s = self.stiffness.min(10.0);
+        if self.negative { -s } else { s }
+    }
+
+    /// Half-extents, in the element's frame, of its core (the set at `d = 0`).
+    fn core_half(&self) -> Vec3 {
+        match self.kind {
+            MetaKind::Ball | MetaKind::Ellipsoid => Vec3::ZERO,
+            MetaKind::Capsule => Vec3::new(self.size.x, 0.0, 0.0),
+            MetaKind::Plane => Vec3::new(self.size.x, self.size.y, 0.0),
+            MetaKind::Cube => self.size,
+        }
+    }
+
+    /// World box of the element's support for `kernel`.
+    pub fn support_box(&self, kernel: &Kernel) -> Aabb {
+        let r = self.radius * kernel.support();
+        let half = match self.kind {
+            MetaKind::Ellipsoid => self.size * r,
+            _ => self.core_half() + Vec3::splat(r),
+        };
+        Aabb::centered(Vec3::ZERO, half).transformed(Mat3::from_quat(self.rotation), self.center)
+    }
+}
+
+/// Precomputed per-element data for evaluation.
+#[derive(Clone, Copy, Debug)]
+struct Prepared {
+    kind: MetaKind,
+    center: Vec3,
+    inv_rot: Mat3,
+    rot: Mat3,
+    inv_r2: f32,
+    s: f32,
+    size: Vec3,
+    inv_size: Vec3,
+    support: Aabb,
+    core: Aabb,
+    /// Distance scale in `d` units per world unit: (smallest, largest).
+    dscale: (f32, f32),
+}
+
+impl Prepared {
+    #[inline]
+    fn local_d(&self, p: Vec3) -> Vec3 {
+        let l = self.inv_rot * (p - self.center);
+        match self.kind {
+            MetaKind::Ball => l,
+            MetaKind::Capsule => Vec3::new(l.x - l.x.clamp(-self.size.x, self.size.x), l.y, l.z),
+            MetaKind::Plane => Vec3::new(
+                l.x - l.x.clamp(-self.size.x, self.size.x),
+                l.y - l.y.clamp(-self.size.y, self.size.y),
+                l.z,
+            ),
+            MetaKind::Cube => l - l.clamp(-self.size, self.size),
+            MetaKind::Ellipsoid => l * self.inv_size,
+        }
+    }
+
+    #[inline]
+    fn contribution(&self, kernel: &Kernel, p: Vec3) -> f32 {
+        let d = self.local_d(p);
+        self.s * kernel.eval(d.length_squared() * self.inv_r2).0
+    }
+
+    #[inline]
+    fn contribution_gradient(&self, kernel: &Kernel, p: Vec3) -> Vec3 {
+        let d = self.local_d(p);
+        let (_, dk) = kernel.eval(d.length_squared() * self.inv_r2);
+        let mut du = d * (2.0 * self.inv_r2);
+        if self.kind == MetaKind::Ellipsoid {
+            du *= self.inv_size;
+        }
+        self.rot * (du * (self.s * dk))
+    }
+
+    fn contribution_range(&self, kernel: &Kernel, b: &Aabb) -> Interval {
+        if !b.overlaps(&self.support) {
+            return Interval::point(0.0);
+        }
+        let dmin = b.min_distance(&self.core) * self.dscale.0;
+        let dmax = b.max_distance(&self.core) * self.dscale.1;
+        let kmax = kernel.eval(dmin * dmin * self.inv_r2).0;
+        let kmin = kernel.eval(dmax * dmax * self.inv_r2).0;
+        if self.s >= 0.0 {
+            Interval::new(self.s * kmin, self.s * kmax)
+        } else {
+            Interval::new(self.s * kmax, self.s * kmin)
+        }
+    }
+}
+
+/// A group of metaball elements sharing a kernel and a threshold. Call [`MetaGroup::build`]
+/// to get the evaluable [`MetaGroupField`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct MetaGroup {
+    /// Kernel of every element.
+    pub kernel: Kernel,
+    /// The iso level of the summed contributions (> 0).
+    pub threshold: f32,
+    /// The elements.
+    pub elements: Vec<MetaElement>,
+}
+
+impl MetaGroup {
+    /// An empty group.
+    pub fn new(kernel: Kernel, threshold: f32) -> Self {
+        Self {
+            kernel,
+            threshold,
+            elements: Vec::new(),
+        }
+    }
+    /// Adds an element.
+    pub fn push(&mut self, e: MetaElement) -> &mut Self {
+        self.elements.push(e);
+        self
+    }
+    /// Precomputes element data and the culling grid.
+    pub fn build(&self) -> MetaGroupField {
+        MetaGroupField::new(self)
+    }
+}
+
+/// Uniform grid over element support boxes (CSR layout).
+#[derive(Clone, Debug)]
+struct CullGrid {
+    origin: Vec3,
+    inv_cell: f32,
+    dims: [usize; 3],
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl CullGrid {
+    fn build(prep: &[Prepared]) -> Option<CullGrid> {
+        if prep.len() < 16 {
+            return None;
+        }
+        let bounds = prep.iter().fold(Aabb::EMPTY, |a, p| a.union(&p.support));
+        if !bounds.is_finite() {
+            return None;
+        }
+        let mean_extent = prep
+            .iter()
+            .map(|p| p.support.size().max_element())
+            .sum::<f32>()
+            / prep.len() as f32;
+        let size = bounds.size();
+        // About one cell per element support, capped so that the grid stays small.
+        let max_cells = (prep.len() * 8).clamp(64, 1 << 21) as f32;
+        let mut cell = mean_extent.max(1e-6);
+        let cells = |c: f32| (size / c).ceil().max(Vec3::ONE);
+        while cells(cell).element_product() > max_cells {
+            cell *= 1.25;
+        }
+        let n = cells(cell);
+        let dims = [n.x as usize, n.y as usize, n.z as usize];
+        let inv_cell = 1.0 / cell;
+        let range_of = |b: &Aabb| -> [[usize; 2]; 3] {
+            let lo = ((b.min - bounds.min) * inv_cell).floor();
+            let hi = ((b.max - bounds.min) * inv_cell).floor();
+            let mut r = [[0; 2]; 3];
+            for a in 0..3 {
+                let m = dims[a] as f32 - 1.0;
+                r[a] = [lo[a].clamp(0.0, m) as usize, hi[a].clamp(0.0, m) as usize];
+            }
+            r
+        };
+        let ncell = dims[0] * dims[1] * dims[2];
+        let mut counts = vec![0u32; ncell + 1];
+        let each = |f: &mut dyn FnMut(usize, u32)| {
+            for (i, p) in prep.iter().enumerate() {
+                let r = range_of(&p.support);
+                for z in r[2][0]..=r[2][1] {
+                    for y in r[1][0]..=r[1][1] {
+                        for x in r[0][0]..=r[0][1] {
+                            f(x + dims[0] * (y + dims[1] * z), i as u32);
+                        }
+                    }
+                }
+            }
+        };
+        each(&mut |c, _| counts[c + 1] += 1);
+        for i in 0..ncell {
+            counts[i + 1] += counts[i];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; counts[ncell] as usize];
+        each(&mut |c, i| {
+            items[fill[c] as usize] = i;
+            fill[c] += 1;
+        });
+        Some(CullGrid {
+            origin: bounds.min,
+            inv_cell,
+            dims,
+            starts: counts,
+            items,
+        })
+    }
+
+    fn cell_of(&self, p: Vec3) -> Option<usize> {
+        let c = ((p - self.origin) * self.inv_cell).floor();
+        let mut idx = [0usize; 3];
+        for a in 0..3 {
+            if !(c[a] >= 0.0 && c[a] < self.dims[a] as f32) {
+                return None;
+            }
+            idx[a] = c[a] as usize;
+        }
+        Some(idx[0] + self.dims[0] * (idx[1] + self.dims[1] * idx[2]))
+    }
+
+    fn point(&self, p: Vec3) -> &[u32] {
+        match self.cell_of(p) {
+            Some(c) => &self.items[self.starts[c] as usize..self.starts[c + 1] as usize],
+            None => &[],
+        }
+    }
+
+    fn gather(&self, b: &Aabb, prep: &[Prepared], out: &mut Vec<u32>) {
+        out.clear();
+        let lo = ((b.min - self.origin) * self.inv_cell).floor();
+        let hi = ((b.max - self.origin) * self.inv_cell).floor();
+        let mut r = [[0usize; 2]; 3];
+        for a in 0..3 {
+            let m = self.dims[a] as f32 - 1.0;
+            if hi[a] < 0.0 || lo[a] > m {
+                return;
+            }
+            r[a] = [lo[a].clamp(0.0, m) as usize, hi[a].clamp(0.0, m) as usize];
+        }
+        for z in r[2][0]..=r[2][1] {
+            for y in r[1][0]..=r[1][1] {
+                for x in r[0][0]..=r[0][1] {
+                    let c = x + self.dims[0] * (y + self.dims[1] * z);
+                    out.extend_from_slice(
+                        &self.items[self.starts[c] as usize..self.starts[c + 1] as usize],
+                    );
+                }
+            }
+        }
+        out.sort_unstable();
+        out.dedup();
+        out.retain(|&i| prep[i as usize].support.overlaps(b));
+    }
+}
+
+thread_local! {
+    static GATHER: RefCell<Vec<u32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// An evaluable metaball group: elements prepared and culled through a uniform grid of their
+/// support boxes, so that evaluating a point or a brick visits only the elements that reach it.
+#[derive(Clone, Debug)]
+pub struct MetaGroupField {
+    kernel: Kernel,
+    threshold: f32,
+    prep: Vec<Prepared>,
+    grid: Option<CullGrid>,
+    bounds: Aabb,
+}
+
+impl MetaGroupField {
+    fn new(g: &MetaGroup) -> Self {
+        let prep: Vec<Prepared> = g
+            .elements
+            .iter()
+            .map(|e| {
+                let rot = Mat3::from_quat(e.rotation.normalize());
+                let core = Aabb::centered(Vec3::ZERO, e.core_half()).transformed(rot, e.center);
+                let dscale = if e.kind == MetaKind::Ellipsoid {
+                    (1.0 / e.size.max_element(), 1.0 / e.size.min_element())
+                } else {
+                    (1.0, 1.0)
+                };
+                Prepared {
+                    kind: e.kind,
+                    center: e.center,
+                    inv_rot: rot.transpose(),
+                    rot,
+                    inv_r2: 1.0 / (e.radius * e.radius),
+                    s: e.strength(),
+                    size: e.size,
+                    inv_size: Vec3::ONE / e.size,
+                    support: e.support_box(&g.kernel),
+                    core,
+                    dscale,
+                }
+            })
+            .collect();
+        let bounds = prep
+            .iter()
+            .filter(|p| p.s > 0.0)
+            .fold(Aabb::EMPTY, |a, p| a.union(&p.support));
+        let grid = CullGrid::build(&prep);
+        Self {
+            kernel: g.kernel,
+            threshold: g.threshold,
+            prep,
+            grid,
+            bounds,
+        }
+    }
+
+    /// Number of elements.
+    pub fn len(&self) -> usize {
+        self.prep.len()
+    }
+
+    /// True when the group has no element.
+    pub fn is_empty(&self) -> bool {
+        self.prep.is_empty()
+    }
+
+    /// The sum of contributions at `p` (the group's "density"; the field is
+    /// `threshold - density`).
+    pub fn density(&self, p: Vec3) -> f32 {
+        let mut sum = 0.0;
+        match &self.grid {
+            Some(g) => {
+                for &i in g.point(p) {
+                    sum += self.prep[i as usize].contribution(&self.kernel, p);
+                }
+            }
+            None => {
+                for e in &self.prep {
+                    sum += e.contribution(&self.kernel, p);
+                }
+            }
+        }
+        sum
+    }
+
+    fn eval_list(&self, list: &[u32], points: &[Vec3], out: &mut [f32]) {
+        out.fill(self.threshold);
+        for &i in list {
+            let e = &self.prep[i as usize];
+            for (o, &p) in out.iter_mut().zip(points) {
+                *o -= e.contribution(&self.kernel, p);
+            }
+        }
+    }
+}
+
+impl Field for MetaGroupField {
+    fn value(&self, p: Vec3) -> f32 {
+        self.threshold - self.density(p)
+    }
+
+    fn gradient(&self, p: Vec3) -> Vec3 {
+        let mut g = Vec3::ZERO;
+        let mut add = |e: &Prepared| g -= e.contribution_gradient(&self.kernel, p);
+        match &self.grid {
+            Some(grid) => grid
+                .point(p)
+                .iter()
+                .for_each(|&i| add(&self.prep[i as usize])),
+            None => self.prep.iter().for_each(add),
+        }
+        g
+    }
+
+    fn bounds(&self) -> Aabb {
+        self.bounds
+    }
+
+    fn range(&self, b: &Aabb) -> Interval {
+        let mut lo = 0.0f32;
+        let mut hi = 0.0f32;
+        let mut add = |e: &Prepared| {
+            let r = e.contribution_range(&self.kernel, b);
+            lo += r.lo;
+            hi += r.hi;
+        };
+        match &self.grid {
+            Some(grid) => GATHER.with(|s| {
+                let mut s = s.borrow_mut();
+                grid.gather(b, &self.prep, &mut s);
+                s.iter().for_each(|&i| add(&self.prep[i as usize]));
+            }),
+            None => self.prep.iter().for_each(add),
+        }
+        Interval::new(self.threshold - hi, self.threshold - lo)
+    }
+
+    fn values(&self, points: &[Vec3], out: &mut [f32]) {
+        for (o, &p) in out.iter_mut().zip(points) {
+            *o = self.value(p);
+        }
+    }
+
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+        match &self.grid {
+            Some(grid) => GATHER.with(|s| {
+                let mut s = s.borrow_mut();
+                grid.gather(region, &self.prep, &mut s);
+                self.eval_list(&s, points, out);
+            }),
+            None => {
+                out.fill(self.threshold);
+                for e in self.prep.iter().filter(|e| e.support.overlaps(region)) {
+                    for (o, &p) in out.iter_mut().zip(points) {
+                        *o -= e.contribution(&self.kernel, p);
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,274 @@
+//! Constructive solid geometry and transforms.
+//!
+//! Union is `min`, intersection `max`, difference `max(a, -b)`; the smooth variants use the
+//! polynomial smooth minimum `smin(a, b, k) = mix(b, a, h) - k h (1 - h)` with
+//! `h = clamp(1/2 + (b - a) / 2k, 0, 1)`, which lies within `k/4` below `min(a, b)`.
+
+use super::{Aabb, BoxedField, Field, Interval};
+use glam::{Mat3, Quat, Vec3};
+use std::cell::RefCell;
+
+thread_local! {
+    static F32_POOL: RefCell<Vec<Vec<f32>>> = const { RefCell::new(Vec::new()) };
+    static VEC3_POOL: RefCell<Vec<Vec<Vec3>>> = const { RefCell::new(Vec::new()) };
+}
+
+fn with_f32<R>(n: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    let mut v = F32_POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.resize(n, 0.0);
+    let r = f(&mut v[..n]);
+    F32_POOL.with(|p| p.borrow_mut().push(v));
+    r
+}
+
+fn with_vec3<R>(n: usize, f: impl FnOnce(&mut [Vec3]) -> R) -> R {
+    let mut v = VEC3_POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
+    v.resize(n, Vec3::ZERO);
+    let r = f(&mut v[..n]);
+    VEC3_POOL.with(|p| p.borrow_mut().push(v));
+    r
+}
+
+/// A CSG operation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CsgOp {
+    /// `min`.
+    Union,
+    /// `max`.
+    Intersection,
+    /// `max(a, -b)`: the first operand minus the others.
+    Difference,
+    /// Smooth union with blend radius `k`.
+    SmoothUnion(f32),
+    /// Smooth intersection with blend radius `k`.
+    SmoothIntersection(f32),
+    /// Smooth difference with blend radius `k`.
+    SmoothDifference(f32),
+}
+
+/// `(value, h)` of the polynomial smooth minimum; the gradient is `h ga + (1-h) gb`.
+#[inline]
+fn smin(a: f32, b: f32, k: f32) -> (f32, f32) {
+    let h = (0.5 + 0.5 * (b - a) / k).clamp(0.0, 1.0);
+    (b + (a - b) * h - k * h * (1.0 - h), h)
+}
+
+impl CsgOp {
+    /// Combines two values with their gradients.
+    #[inline]
+    fn combine(self, a: f32, b: f32, ga: Vec3, gb: Vec3) -> (f32, Vec3) {
+        match self {
+            CsgOp::Union => {
+                if a <= b {
+                    (a, ga)
+                } else {
+                    (b, gb)
+                }
+            }
+            CsgOp::Intersection => {
+                if a >= b {
+                    (a, ga)
+                } else {
+                    (b, gb)
+                }
+            }
+            CsgOp::Difference => {
+                if a >= -b {
+                    (a, ga)
+                } else {
+                    (-b, -gb)
+                }
+            }
+            CsgOp::SmoothUnion(k) => {
+                let (v, h) = smin(a, b, k);
+                (v, ga * h + gb * (1.0 - h))
+            }
+            CsgOp::SmoothIntersection(k) => {
+                let (v, h) = smin(-a, -b, k);
+                (-v, ga * h + gb * (1.0 - h))
+            }
+            CsgOp::SmoothDifference(k) => {
+                let (v, h) = smin(-a, b, k);
+                (-v, ga * h - gb * (1.0 - h))
+            }
+        }
+    }
+
+    #[inline]
+    fn value(self, a: f32, b: f32) -> f32 {
+        match self {
+            CsgOp::Union => a.min(b),
+            CsgOp::Intersection => a.max(b),
+            CsgOp::Difference => a.max(-b),
+            CsgOp::SmoothUnion(k) => smin(a, b, k).0,
+            CsgOp::SmoothIntersection(k) => -smin(-a, -b, k).0,
+            CsgOp::SmoothDifference(k) => -smin(-a, b, k).0,
+        }
+    }
+
+    fn range(self, a: Interval, b: Interval) -> Interval {
+        match self {
+            CsgOp::Union => a.min(b),
+            CsgOp::Intersection => a.max(b),
+            CsgOp::Difference => a.max(b.neg()),
+            CsgOp::SmoothUnion(k) => {
+                let m = a.min(b);
+                Interval::new(m.lo - k * 0.25, m.hi)
+            }
+            CsgOp::SmoothIntersection(k) => {
+                let m = a.max(b);
+                Interval::new(m.lo, m.hi + k * 0.25)
+            }
+            CsgOp::SmoothDifference(k) => {
+                let m = a.max(b.neg());
+                Interval::new(m.lo, m.hi + k * 0.25)
+            }
+        }
+    }
+
+    fn bounds(self, a: Aabb, b: Aabb) -> Aabb {
+        match self {
+            CsgOp::Union => a.union(&b),
+            CsgOp::SmoothUnion(k) => a.union(&b).expand(k),
+            CsgOp::Intersection | CsgOp::SmoothIntersection(_) => a.intersection(&b),
+            CsgOp::Difference | CsgOp::SmoothDifference(_) => a,
+        }
+    }
+}
+
+/// An n-ary CSG node: the operation folded left over the operands.
+pub struct Csg {
+    op: CsgOp,
+    children: Vec<BoxedField>,
+}
+
+impl Csg {
+    /// `op` over `children` (at least one).
+    pub fn new(op: CsgOp, children: Vec<BoxedField>) -> Self {
+        assert!(!children.is_empty(), "a CSG node needs an operand");
+        Self { op, children }
+    }
+}
+
+impl Field for Csg {
+    fn value(&self, p: Vec3) -> f32 {
+        let mut v = self.children[0].value(p);
+        for c in &self.children[1..] {
+            v = self.op.value(v, c.value(p));
+        }
+        v
+    }
+    fn gradient(&self, p: Vec3) -> Vec3 {
+        let mut v = self.children[0].value(p);
+        let mut g = self.children[0].gradient(p);
+        for c in &self.children[1..] {
+            (v, g) = self.op.combine(v, c.value(p), g, c.gradient(p));
+        }
+        g
+    }
+    fn bounds(&self) -> Aabb {
+        let mut b = self.children[0].bounds();
+        for c in &self.children[1..] {
+            b = self.op.bounds(b, c.bounds());
+        }
+        b
+    }
+    fn range(&self, b: &Aabb) -> Interval {
+        let mut r = self.children[0].range(b);
+        for c in &self.children[1..] {
+            r = self.op.range(r, c.range(b));
+        }
+        r
+    }
+    fn values(&self, points: &[Vec3], out: &mut [f32]) {
+        self.values_in(&Aabb::INFINITE, points, out);
+    }
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+        self.children[0].values_in(region, points, out);
+        with_f32(points.len(), |tmp| {
+            for c in &self.children[1..] {
+                c.values_in(region, points, tmp);
+                for (o, &t) in out.iter_mut().zip(tmp.iter()) {
+                    *o = self.op.value(*o, t);
+                }
+            }
+        });
+    }
+}
+
+/// A field moved by `translation`, `rotation` and a per-axis `scale` (applied in that order
+/// from the local frame: `world = translation + rotation * (scale * local)`). The value is the
+/// child's value times the smallest scale factor, so a distance field stays a lower bound of
+/// the distance (exact for uniform scale) and value ranges stay conservative.
+pub struct Transformed {
+    child: BoxedField,
+    rot: Mat3,
+    inv_rot: Mat3,
+    translation: Vec3,
+    scale: Vec3,
+    inv_scale: Vec3,
+    factor: f32,
+}
+
+impl Transformed {
+    /// Wraps `child`; `scale` components must be positive.
+    pub fn new(child: BoxedField, translation: Vec3, rotation: Quat, scale: Vec3) -> Self {
+        let rot = Mat3::from_quat(rotation.normalize());
+        Self {
+            child,
+            rot,
+            inv_rot: rot.transpose(),
+            translation,
+            scale,
+            inv_scale: Vec3::ONE / scale,
+            factor: scale.min_element(),
+        }
+    }
+
+    #[inline]
+    fn to_local(&self, p: Vec3) -> Vec3 {
+        (self.inv_rot * (p - self.translation)) * self.inv_scale
+    }
+
+    fn local_box(&self, b: &Aabb) -> Aabb {
+        let m = Mat3::from_diagonal(self.inv_scale) * self.inv_rot;
+        b.transformed(m, -(m * self.translation))
+    }
+}
+
+impl Field for Transformed {
+    fn value(&self, p: Vec3) -> f32 {
+        self.child.value(self.to_local(p)) * self.factor
+    }
+    fn gradient(&self, p: Vec3) -> Vec3 {
+        let g = self.child.gradient(self.to_local(p));
+        self.rot * (g * self.inv_scale) * self.factor
+    }
+    fn bounds(&self) -> Aabb {
+        self.child
+            .bounds()
+            .transformed(self.rot * Mat3::from_diagonal(self.scale), self.translation)
+    }
+    fn range(&self, b: &Aabb) -> Interval {
+        self.child.range(&self.local_box(b)).scale(self.factor)
+    }
+    fn values(&self, points: &[Vec3], out: &mut [f32]) {
+        self.values_in(&Aabb::INFINITE, points, out);
+    }
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+        let local_region = if region.is_finite() {
+            self.local_box(region)
+        } else {
+            Aabb::INFINITE
+        };
+        with_vec3(points.len(), |local| {
+            for (l, &p) in local.iter_mut().zip(points) {
+                *l = self.to_local(p);
+            }
+            self.child.values_in(&local_region, local, out);
+        });
+        for o in out.iter_mut() {
+            *o *= self.factor;
+        }
+    }
+}

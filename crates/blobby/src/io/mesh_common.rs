@@ -1,0 +1,162 @@
+//! Helpers shared by the mesh readers and writers.
+
+use std::io::{Read, Write};
+
+use super::mesh_format::{MeshFormat, MeshIoError};
+use crate::mesh::Mesh;
+
+/// Writes are gathered into chunks of this size before reaching the underlying writer.
+const CHUNK: usize = 1 << 16;
+
+/// A small write-combining buffer: callers append to `buf` and call [`Chunked::maybe_flush`].
+pub(crate) struct Chunked<W: Write> {
+    w: W,
+    pub(crate) buf: Vec<u8>,
+}
+
+impl<W: Write> Chunked<W> {
+    pub(crate) fn new(w: W) -> Self {
+        Self {
+            w,
+            buf: Vec::with_capacity(CHUNK + 256),
+        }
+    }
+
+    /// Passes the buffer on once it is large enough.
+    pub(crate) fn maybe_flush(&mut self) -> Result<(), MeshIoError> {
+        if self.buf.len() >= CHUNK {
+            self.w.write_all(&self.buf)?;
+            self.buf.clear();
+        }
+        Ok(())
+    }
+
+    /// Writes out everything and flushes the underlying writer.
+    pub(crate) fn finish(mut self) -> Result<(), MeshIoError> {
+        self.w.write_all(&self.buf)?;
+        self.buf.clear();
+        self.w.flush()?;
+        Ok(())
+    }
+}
+
+/// Whether the mesh carries one normal per position (and at least one position).
+pub(crate) fn has_normals(mesh: &Mesh) -> bool {
+    !mesh.normals.is_empty() && mesh.normals.len() == mesh.positions.len()
+}
+
+/// Checks what every writer needs: normals empty or one per position, indices in range.
+pub(crate) fn check_mesh(format: MeshFormat, mesh: &Mesh) -> Result<(), MeshIoError> {
+    if !mesh.normals.is_empty() && mesh.normals.len() != mesh.positions.len() {
+        return Err(MeshIoError::unrepresentable(
+            format,
+            format!(
+                "{} normals for {} positions (need none or one per position)",
+                mesh.normals.len(),
+                mesh.positions.len()
+            ),
+        ));
+    }
+    let n = mesh.positions.len();
+    if let Some((ti, t)) = mesh
+        .triangles
+        .iter()
+        .enumerate()
+        .find(|(_, t)| t.iter().any(|&i| i as usize >= n))
+    {
+        return Err(MeshIoError::unrepresentable(
+            format,
+            format!("triangle {ti} {t:?} references a vertex beyond the {n} positions"),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads the whole stream; binary readers then check every size against the real length.
+pub(crate) fn read_all<R: Read>(mut r: R) -> Result<Vec<u8>, MeshIoError> {
+    let mut data = Vec::new();
+    r.read_to_end(&mut data)?;
+    Ok(data)
+}
+
+/// Welds positions with identical bit patterns (`-0.0` folded onto `0.0`), in order of
+/// first appearance, turning a triangle soup into an indexed mesh.
+pub(crate) struct Welder {
+    map: std::collections::HashMap<[u32; 3], u32>,
+    pub(crate) positions: Vec<[f32; 3]>,
+}
+
+impl Welder {
+    pub(crate) fn with_capacity(n: usize) -> Self {
+        Self {
+            map: std::collections::HashMap::with_capacity(n),
+            positions: Vec::with_capacity(n),
+        }
+    }
+
+    /// Index of `p`, adding it if new; `None` once `u32` indices run out.
+    pub(crate) fn index(&mut self, p: [f32; 3]) -> Option<u32> {
+        let key = p.map(|x| if x == 0.0 { 0 } else { x.to_bits() });
+        if let Some(&i) = self.map.get(&key) {
+            return Some(i);
+        }
+        let i = u32::try_from(self.positions.len()).ok()?;
+        self.map.insert(key, i);
+        self.positions.push(p);
+        Some(i)
+    }
+}
+
+/// Splits `data` into lines (without the terminator, `\r` stripped), numbered from 1.
+pub(crate) fn lines(data: &[u8]) -> impl Iterator<Item = (usize, &[u8])> {
+    data.split(|&b| b == b'\n').enumerate().map(|(i, l)| {
+        let l = l.strip_suffix(b"\r").unwrap_or(l);
+        (i + 1, l)
+    })
+}
+
+/// Whitespace-separated tokens of a line.
+pub(crate) fn tokens(line: &[u8]) -> impl Iterator<Item = &[u8]> {
+    line.split(|b| b.is_ascii_whitespace())
+        .filter(|t| !t.is_empty())
+}
+
+/// A token for an error message: lossy text, shortened.
+pub(crate) fn show(token: &[u8]) -> String {
+    let s = String::from_utf8_lossy(token);
+    if s.chars().count() > 40 {
+        let cut: String = s.chars().take(40).collect();
+        format!("{cut}...")
+    } else {
+        s.into_owned()
+    }
+}
+
+/// Parses a token as `f32`.
+pub(crate) fn parse_f32(token: &[u8]) -> Option<f32> {
+    std::str::from_utf8(token).ok()?.parse().ok()
+}
+
+/// Parses a token as `i64`.
+pub(crate) fn parse_i64(token: &[u8]) -> Option<i64> {
+    std::str::from_utf8(token).ok()?.parse().ok()
+}
+
+/// Little-endian `u32` at `pos` (the caller has checked the length).
+pub(crate) fn le_u32(data: &[u8], pos: usize) -> u32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&data[pos..pos + 4]);
+    u32::from_le_bytes(b)
+}
+
+/// Little-endian `f32` at `pos` (the caller has checked the length).
+pub(crate) fn le_f32(data: &[u8], pos: usize) -> f32 {
+    f32::from_bits(le_u32(data, pos))
+}
+
+/// Appends three little-endian `f32`s.
+pub(crate) fn push_vec3(buf: &mut Vec<u8>, v: [f32; 3]) {
+    for x in v {
+        buf.extend_from_slice(&x.to_le_bytes());
+    }
+}

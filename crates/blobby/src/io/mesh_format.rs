@@ -1,0 +1,246 @@
+//! Mesh file formats, their error type, extension dispatch and atomic file writing.
+
+use std::fmt;
+use std::fs::{self, File};
+use std::io::{BufReader, BufWriter, Read, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crate::mesh::Mesh;
+
+/// A mesh file format.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
+pub enum MeshFormat {
+    /// Stanford polygon format (`.ply`); written as binary little-endian.
+    Ply,
+    /// Stereolithography (`.stl`); written as binary.
+    Stl,
+    /// Wavefront OBJ (`.obj`).
+    Obj,
+    /// Binary glTF 2.0 (`.glb`).
+    Glb,
+}
+
+impl MeshFormat {
+    /// Every supported format.
+    pub const ALL: [MeshFormat; 4] = [
+        MeshFormat::Ply,
+        MeshFormat::Stl,
+        MeshFormat::Obj,
+        MeshFormat::Glb,
+    ];
+
+    /// The usual file extension, lower case, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            MeshFormat::Ply => "ply",
+            MeshFormat::Stl => "stl",
+            MeshFormat::Obj => "obj",
+            MeshFormat::Glb => "glb",
+        }
+    }
+
+    /// Short name used in messages ("PLY", "STL", "OBJ", "glTF").
+    pub fn name(self) -> &'static str {
+        match self {
+            MeshFormat::Ply => "PLY",
+            MeshFormat::Stl => "STL",
+            MeshFormat::Obj => "OBJ",
+            MeshFormat::Glb => "glTF",
+        }
+    }
+
+    /// The format for an extension (without the dot, any case), if supported.
+    pub fn from_extension(ext: &str) -> Option<MeshFormat> {
+        MeshFormat::ALL
+            .into_iter()
+            .find(|f| ext.eq_ignore_ascii_case(f.extension()))
+    }
+
+    /// The format named by a path's extension (case-insensitive).
+    pub fn from_path(path: &Path) -> Result<MeshFormat, MeshIoError> {
+        path.extension()
+            .and_then(|e| e.to_str())
+            .and_then(MeshFormat::from_extension)
+            .ok_or_else(|| MeshIoError::UnknownExtension {
+                path: path.to_path_buf(),
+            })
+    }
+
+    /// Writes `mesh` to a stream in this format.
+    pub fn write<W: Write>(self, w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
+        match self {
+            MeshFormat::Ply => super::ply::write_ply(w, mesh),
+            MeshFormat::Stl => super::stl::write_stl(w, mesh),
+            MeshFormat::Obj => super::obj::write_obj(w, mesh),
+            MeshFormat::Glb => super::gltf::write_glb(w, mesh),
+        }
+    }
+
+    /// Reads a mesh in this format from a stream.
+    pub fn read<R: Read>(self, r: R) -> Result<Mesh, MeshIoError> {
+        match self {
+            MeshFormat::Ply => super::ply::read_ply(r),
+            MeshFormat::Stl => super::stl::read_stl(r),
+            MeshFormat::Obj => super::obj::read_obj(r),
+            MeshFormat::Glb => super::gltf::read_glb(r),
+        }
+    }
+}
+
+impl fmt::Display for MeshFormat {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Errors reading or writing mesh files.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum MeshIoError {
+    /// An error while reading or writing the file at `path`; the cause is `source`.
+    #[error("mesh file '{}'", path.display())]
+    File {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        #[source]
+        source: Box<MeshIoError>,
+    },
+    /// The file extension names no supported format.
+    #[error(
+        "cannot tell the mesh format of '{}' from its extension (supported: .ply, .stl, .obj, .glb)",
+        path.display()
+    )]
+    UnknownExtension {
+        /// The offending path.
+        path: PathBuf,
+    },
+    /// The data is not valid in the format.
+    #[error("{format}: {message}")]
+    Parse {
+        /// The format being read.
+        format: MeshFormat,
+        /// What is wrong, and where.
+        message: String,
+    },
+    /// The mesh cannot be written in the format (inconsistent or too large).
+    #[error("{format}: cannot write mesh: {message}")]
+    Unrepresentable {
+        /// The format being written.
+        format: MeshFormat,
+        /// Why.
+        message: String,
+    },
+    /// An operating-system I/O error.
+    #[error("I/O error")]
+    Io(#[from] std::io::Error),
+}
+
+impl MeshIoError {
+    pub(crate) fn parse(format: MeshFormat, message: impl Into<String>) -> Self {
+        MeshIoError::Parse {
+            format,
+            message: message.into(),
+        }
+    }
+
+    pub(crate) fn unrepresentable(format: MeshFormat, message: impl Into<String>) -> Self {
+        MeshIoError::Unrepresentable {
+            format,
+            message: message.into(),
+        }
+    }
+
+    fn in_file(self, path: &Path) -> Self {
+        match self {
+            e @ (MeshIoError::File { .. } | MeshIoError::UnknownExtension { .. }) => e,
+            e => MeshIoError::File {
+                path: path.to_path_buf(),
+                source: Box::new(e),
+            },
+        }
+    }
+}
+
+/// Writes `mesh` to `path` in the format given by its extension, atomically (see
+/// [`write_atomic`]).
+pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), MeshIoError> {
+    let format = MeshFormat::from_path(path)?;
+    write_atomic(path, |w| format.write(w, mesh))
+}
+
+/// Reads a mesh from `path` in the format given by its extension.
+pub fn read_mesh(path: &Path) -> Result<Mesh, MeshIoError> {
+    let format = MeshFormat::from_path(path)?;
+    let read = || -> Result<Mesh, MeshIoError> {
+        let file = File::open(path)?;
+        format.read(BufReader::new(file))
+    };
+    read().map_err(|e| e.in_file(path))
+}
+
+static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// Removes the temporary file unless disarmed (also on panic).
+struct TempGuard {
+    path: Option<PathBuf>,
+}
+
+impl Drop for TempGuard {
+    fn drop(&mut self) {
+        if let Some(p) = self.path.take() {
+            let _ = fs::remove_file(p);
+        }
+    }
+}
+
+/// Writes a file atomically: `f` writes into a buffered temporary file
+/// `.{name}.tmp-{pid}-{n}` in the same directory, which is flushed, synced and renamed
+/// onto `path`. On any error (or panic) the temporary file is removed, so `path` either
+/// keeps its old contents or gets the complete new ones. Errors are wrapped in
+/// [`MeshIoError::File`] naming `path`.
+pub fn write_atomic(
+    path: &Path,
+    f: impl FnOnce(&mut dyn Write) -> Result<(), MeshIoError>,
+) -> Result<(), MeshIoError> {
+    let inner = || -> Result<(), MeshIoError> {
+        let name = path.file_name().ok_or_else(|| {
+            MeshIoError::Io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "the path does not name a file",
+            ))
+        })?;
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+        let mut tmp_name = std::ffi::OsString::from(".");
+        tmp_name.push(name);
+        tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
+        let tmp = dir.join(tmp_name);
+        let file = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&tmp)?;
+        let mut guard = TempGuard {
+            path: Some(tmp.clone()),
+        };
+        let mut w = BufWriter::with_capacity(1 << 20, file);
+        f(&mut w)?;
+        let file = w.into_inner().map_err(|e| MeshIoError::Io(e.into_error()))?;
+        file.sync_all()?;
+        drop(file);
+        fs::rename(&tmp, path)?;
+        guard.path = None;
+        // Best effort: make the rename itself durable.
+        #[cfg(unix)]
+        if let Ok(d) = File::open(&dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    };
+    inner().map_err(|e| e.in_file(path))
+}
