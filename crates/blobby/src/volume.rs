@@ -278,6 +278,12 @@ pub enum VolumeError {
     },
 }
 
+/// Determinant of three row vectors: `a . (b x c)`.
+pub(crate) fn det3([a, b, c]: [[f64; 3]; 3]) -> f64 {
+    a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+        + a[2] * (b[0] * c[1] - b[1] * c[0])
+}
+
 /// Formats dimensions as `NXxNYxNZ`.
 pub(crate) fn fmt_dims(d: [usize; 3]) -> String {
     format!("{}x{}x{}", d[0], d[1], d[2])
@@ -519,9 +525,7 @@ impl Volume {
     /// Determinant of the axes (`axes[0] . (axes[1] x axes[2])`): the signed world volume of
     /// one voxel; negative for a mirrored (left-handed) frame.
     pub fn determinant(&self) -> f64 {
-        let [a, b, c] = self.axes;
-        a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-            + a[2] * (b[0] * c[1] - b[1] * c[0])
+        det3(self.axes)
     }
 
     /// World length of each index axis step.
@@ -808,7 +812,7 @@ mod tests {
     #[test]
     fn brick_copy_matches_get() {
         let dims = [5, 4, 3];
-        let n = 60;
+        let n: usize = 60;
         let datas: Vec<VolumeData> = vec![
             (0..n).map(|x| x as u8).collect::<Vec<_>>().into(),
             (0..n).map(|x| x as i8 - 30).collect::<Vec<_>>().into(),

@@ -514,11 +514,18 @@ impl CellPolygons {
         }
         let (mut i, mut j) = (0usize, 0usize);
         let qat = |j: usize| q[(j0 + m - (j % m)) % m];
+        // A monotone path from rung (0, 0) to rung (n, m), where rung (i, j) is the same as
+        // (i + n, j) and (i, j + m). It starts by advancing `p`, reaches i = n only after
+        // j >= 1 and j = m only at its last step, so that no rung repeats.
         while i < n || j < m {
-            let advance_p = if i == n {
-                false
-            } else if j == m {
+            let advance_p = if i == 0 {
                 true
+            } else if i == n {
+                false
+            } else if j + 1 >= m {
+                true
+            } else if i + 1 == n && j == 0 {
+                false
             } else {
                 let dp = self.pos(p[(i + 1) % n]).distance_squared(self.pos(qat(j)));
                 let dq = self.pos(qat(j + 1)).distance_squared(self.pos(p[i % n]));

@@ -114,8 +114,8 @@ impl Interval {
     pub fn max(self, o: Interval) -> Interval {
         Interval::new(self.lo.max(o.lo), self.hi.max(o.hi))
     }
-    /// Negation.
-    pub fn neg(self) -> Interval {
+    /// The interval of the negated values.
+    pub fn negated(self) -> Interval {
         Interval::new(-self.hi, -self.lo)
     }
     /// Scaled by a non-negative factor.

@@ -110,7 +110,7 @@ impl CsgOp {
         match self {
             CsgOp::Union => a.min(b),
             CsgOp::Intersection => a.max(b),
-            CsgOp::Difference => a.max(b.neg()),
+            CsgOp::Difference => a.max(b.negated()),
             CsgOp::SmoothUnion(k) => {
                 let m = a.min(b);
                 Interval::new(m.lo - k * 0.25, m.hi)
@@ -120,7 +120,7 @@ impl CsgOp {
                 Interval::new(m.lo, m.hi + k * 0.25)
             }
             CsgOp::SmoothDifference(k) => {
-                let m = a.max(b.neg());
+                let m = a.max(b.negated());
                 Interval::new(m.lo, m.hi + k * 0.25)
             }
         }

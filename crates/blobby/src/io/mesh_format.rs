@@ -216,21 +216,34 @@ pub fn write_atomic(
             Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
             _ => PathBuf::from("."),
         };
-        let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-        let mut tmp_name = std::ffi::OsString::from(".");
-        tmp_name.push(name);
-        tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
-        let tmp = dir.join(tmp_name);
-        let file = fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .open(&tmp)?;
+        // A stale temporary of a crashed process with the same id may exist: try another.
+        let mut attempt = 0;
+        let (tmp, file) = loop {
+            let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
+            let mut tmp_name = std::ffi::OsString::from(".");
+            tmp_name.push(name);
+            tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
+            let tmp = dir.join(tmp_name);
+            match fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&tmp)
+            {
+                Ok(file) => break (tmp, file),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && attempt < 100 => {
+                    attempt += 1;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        };
         let mut guard = TempGuard {
             path: Some(tmp.clone()),
         };
         let mut w = BufWriter::with_capacity(1 << 20, file);
         f(&mut w)?;
-        let file = w.into_inner().map_err(|e| MeshIoError::Io(e.into_error()))?;
+        let file = w
+            .into_inner()
+            .map_err(|e| MeshIoError::Io(e.into_error()))?;
         file.sync_all()?;
         drop(file);
         fs::rename(&tmp, path)?;
@@ -243,4 +256,68 @@ pub fn write_atomic(
         Ok(())
     };
     inner().map_err(|e| e.in_file(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::test_shapes::cube;
+
+    #[test]
+    fn extension_dispatch() {
+        assert_eq!(
+            MeshFormat::from_path(Path::new("a/b.PLY")).unwrap(),
+            MeshFormat::Ply
+        );
+        assert_eq!(
+            MeshFormat::from_path(Path::new("x.Stl")).unwrap(),
+            MeshFormat::Stl
+        );
+        assert_eq!(
+            MeshFormat::from_path(Path::new("x.obj")).unwrap(),
+            MeshFormat::Obj
+        );
+        assert_eq!(
+            MeshFormat::from_path(Path::new("x.glb")).unwrap(),
+            MeshFormat::Glb
+        );
+        for bad in ["x.gltf", "x", "x.ply.gz", ".ply"] {
+            let e = MeshFormat::from_path(Path::new(bad))
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(".ply, .stl, .obj, .glb"), "{bad}: {e}");
+        }
+        for f in MeshFormat::ALL {
+            assert_eq!(MeshFormat::from_extension(f.extension()), Some(f));
+        }
+    }
+
+    #[test]
+    fn stream_dispatch_roundtrip() {
+        let m = cube();
+        for f in MeshFormat::ALL {
+            let mut buf = Vec::new();
+            f.write(&mut buf, &m).unwrap();
+            assert_eq!(f.read(&buf[..]).unwrap().triangles.len(), 12, "{f}");
+        }
+    }
+
+    #[test]
+    fn atomic_write_cleans_up() {
+        let dir = std::env::temp_dir().join(format!("blobby-unit-atomic-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        fs::create_dir_all(&dir).unwrap();
+        let target = dir.join("out.ply");
+        let e = write_atomic(&target, |w| {
+            w.write_all(b"partial")?;
+            Err(MeshIoError::parse(MeshFormat::Ply, "boom"))
+        })
+        .unwrap_err();
+        assert!(matches!(&e, MeshIoError::File { path, .. } if path == &target));
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 0);
+        write_atomic(&target, |w| Ok(w.write_all(b"done")?)).unwrap();
+        assert_eq!(fs::read(&target).unwrap(), b"done");
+        assert_eq!(fs::read_dir(&dir).unwrap().count(), 1);
+        fs::remove_dir_all(&dir).unwrap();
+    }
 }

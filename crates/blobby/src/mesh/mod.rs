@@ -3,6 +3,7 @@
 mod normals;
 mod validate;
 
+pub(crate) use normals::face_normal;
 pub use normals::{face_normals_into, normalize_normals};
 pub use validate::{BoundingBox, ComponentReport, MeshReport, validate};
 
