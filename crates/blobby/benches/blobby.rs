@@ -1,1 +1,127 @@
-fn main() {}
+//! Benchmarks: the 1,000-ball scene at 128 to 1024 cells per axis (sampling and extraction
+//! together: the cost should follow the surface, not the grid), and Marching Cubes 33 on a
+//! dense 256³ volume with one thread and two. Triangle counts and evaluated nodes are printed
+//! once per case.
+
+use blobby::extract::{ExtractOptions, NormalMode, extract, extract_field_stats};
+use blobby::field::{Kernel, MetaElement, MetaGroup, MetaGroupField};
+use blobby::grid::{Grid3, Resolution};
+use blobby::sample::DenseSource;
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use glam::Vec3;
+use std::time::Duration;
+
+/// 1,000 balls on a noisy spherical shell (deterministic).
+fn thousand_balls() -> MetaGroupField {
+    let mut g = MetaGroup::new(Kernel::Blender, 0.6);
+    let mut s = 0x1234_5678u64;
+    let mut rnd = || {
+        s ^= s << 13;
+        s ^= s >> 7;
+        s ^= s << 17;
+        (s >> 11) as f32 / (1u64 << 53) as f32
+    };
+    for i in 0..1000 {
+        let y = 1.0 - 2.0 * (i as f32 + 0.5) / 1000.0;
+        let r = (1.0 - y * y).sqrt();
+        let phi = i as f32 * 2.399_963;
+        let shell = 10.0 + 1.5 * rnd();
+        let c = Vec3::new(r * phi.cos(), y, r * phi.sin()) * shell;
+        g.push(MetaElement::ball(c, 1.2 + 0.6 * rnd()));
+    }
+    g.build()
+}
+
+fn blobs_volume(n: usize) -> Vec<f32> {
+    let centres: Vec<(Vec3, f32)> = (0..64)
+        .map(|i| {
+            let f = i as f32;
+            (
+                Vec3::new((f * 0.37).sin(), (f * 0.71).cos(), (f * 1.13).sin()) * 0.6,
+                0.15 + 0.2 * ((f * 2.1).sin() * 0.5 + 0.5),
+            )
+        })
+        .collect();
+    let mut v = vec![0f32; n * n * n];
+    let h = 2.0 / (n - 1) as f32;
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = Vec3::new(i as f32, j as f32, k as f32) * h - Vec3::ONE;
+                let mut f = 0.0;
+                for &(c, r) in &centres {
+                    let t2 = p.distance_squared(c) / (r * r);
+                    if t2 < 1.0 {
+                        let q = 1.0 - t2;
+                        f += q * q * q;
+                    }
+                }
+                v[i + n * (j + n * k)] = 0.5 - f;
+            }
+        }
+    }
+    v
+}
+
+fn metaballs(c: &mut Criterion) {
+    let field = thousand_balls();
+    let opts = ExtractOptions {
+        normals: NormalMode::None,
+        ..Default::default()
+    };
+    let mut group = c.benchmark_group("thousand_balls");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(8))
+        .warm_up_time(Duration::from_secs(1));
+    for n in [128u32, 256, 512, 1024] {
+        let (m, st) = extract_field_stats(&field, Resolution::Cells(n), &opts).unwrap();
+        eprintln!(
+            "thousand_balls/{n}: {} triangles, {} of {} cells crossed, {} nodes evaluated ({:.2}% of the grid)",
+            m.triangles.len(),
+            st.surface_cells,
+            st.cells,
+            st.evaluated,
+            100.0 * st.evaluated as f64 / st.cells as f64
+        );
+        group.bench_function(format!("{n}/{}tris", m.triangles.len()), |b| {
+            b.iter(|| extract_field_stats(&field, Resolution::Cells(n), &opts).unwrap())
+        });
+    }
+    group.finish();
+}
+
+fn dense(c: &mut Criterion) {
+    let n = 256;
+    let v = blobs_volume(n);
+    let grid = Grid3 {
+        origin: Vec3::ZERO,
+        spacing: Vec3::ONE,
+        dims: [n as u32; 3],
+    };
+    let opts = ExtractOptions {
+        normals: NormalMode::None,
+        ..Default::default()
+    };
+    let src = DenseSource::new(grid, &v).unwrap();
+    let tris = extract(&src, &opts).unwrap().0.triangles.len();
+    let mut group = c.benchmark_group("mc33_dense_256");
+    group
+        .sample_size(10)
+        .measurement_time(Duration::from_secs(8))
+        .warm_up_time(Duration::from_secs(1));
+    group.throughput(Throughput::Elements((n * n * n) as u64));
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        group.bench_function(format!("{threads}thread/{tris}tris"), |b| {
+            b.iter(|| pool.install(|| extract(&src, &opts).unwrap()))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, metaballs, dense);
+criterion_main!(benches);

@@ -33,4 +33,5 @@ pub mod sample;
 pub mod scene;
 pub mod volume;
 
+pub use glam;
 pub use glam::Vec3;

@@ -1,0 +1,824 @@
+//! The scene file's schema as written (every value with its span), and its translation into
+//! a [`Scene`].
+//!
+//! Checks that only the text can show (which keys apply to which type, keys that exclude
+//! each other, unknown names) happen here, with the exact span at hand. Range checks are
+//! those of [`super::build::validate`]: while translating, the span of every value is
+//! recorded under its path (`group[0].element[3].radius`), so that a problem found in the
+//! model points at the text it came from.
+
+use super::build::{self, Problem, article, fmt_num, not_finite};
+use super::{Bounds, Element, ElementType, Group, KernelSpec, MeshSettings, Node, Scene};
+use super::{SceneError, Shape};
+use glam::{Quat, Vec3};
+use serde::Deserialize;
+use serde::de::{self, IgnoredAny, SeqAccess, Visitor};
+use std::collections::HashMap;
+use std::ops::Range;
+use toml::Spanned;
+
+type Num = Spanned<f64>;
+type Arr3 = Spanned<[Num; 3]>;
+type Arr4 = Spanned<[Num; 4]>;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScene {
+    mesh: Option<Spanned<RawMesh>>,
+    #[serde(default)]
+    group: Vec<Spanned<RawGroup>>,
+    #[serde(default)]
+    shape: Vec<Spanned<RawNode>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMesh {
+    resolution: Option<Spanned<i64>>,
+    cell_size: Option<Num>,
+    bounds: Option<Spanned<RawBounds>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBounds {
+    min: Arr3,
+    max: Arr3,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGroup {
+    name: Option<Spanned<String>>,
+    kernel: Option<Spanned<String>>,
+    threshold: Option<Num>,
+    blobbiness: Option<Num>,
+    cutoff: Option<Num>,
+    element: Option<Spanned<Vec<Spanned<RawElement>>>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawElement {
+    #[serde(rename = "type")]
+    kind: Option<Spanned<String>>,
+    center: Option<Arr3>,
+    rotation: Option<Arr4>,
+    rotation_deg: Option<Arr3>,
+    radius: Option<Num>,
+    stiffness: Option<Num>,
+    size: Option<Spanned<NumOr3>>,
+    negative: Option<bool>,
+    from: Option<Arr3>,
+    to: Option<Arr3>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawNode {
+    #[serde(rename = "type")]
+    kind: Spanned<String>,
+    translate: Option<Arr3>,
+    rotation: Option<Arr4>,
+    rotation_deg: Option<Arr3>,
+    scale: Option<Spanned<NumOr3>>,
+    radius: Option<Num>,
+    size: Option<Spanned<NumOr3>>,
+    major: Option<Num>,
+    minor: Option<Num>,
+    height: Option<Num>,
+    from: Option<Arr3>,
+    to: Option<Arr3>,
+    normal: Option<Arr3>,
+    offset: Option<Num>,
+    group: Option<Spanned<String>>,
+    k: Option<Num>,
+    children: Option<Spanned<Vec<Spanned<RawNode>>>>,
+}
+
+/// A number (the same on every axis) or an array of three numbers.
+enum NumOr3 {
+    One(f64),
+    Three([Num; 3]),
+}
+
+impl<'de> Deserialize<'de> for NumOr3 {
+    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = NumOr3;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a number or an array of 3 numbers")
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<NumOr3, E> {
+                Ok(NumOr3::One(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<NumOr3, E> {
+                Ok(NumOr3::One(v as f64))
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<NumOr3, E> {
+                Ok(NumOr3::One(v))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<NumOr3, A::Error> {
+                let mut next = |i: usize| -> Result<Num, A::Error> {
+                    seq.next_element::<Num>()?
+                        .ok_or_else(|| de::Error::invalid_length(i, &self_expecting()))
+                };
+                let a = [next(0)?, next(1)?, next(2)?];
+                let mut extra = 3;
+                while seq.next_element::<IgnoredAny>()?.is_some() {
+                    extra += 1;
+                }
+                if extra > 3 {
+                    return Err(de::Error::invalid_length(extra, &self_expecting()));
+                }
+                Ok(NumOr3::Three(a))
+            }
+        }
+        fn self_expecting() -> &'static str {
+            "a number or an array of 3 numbers"
+        }
+        d.deserialize_any(V)
+    }
+}
+
+const ELEMENT_TYPES: &str = "ball, capsule (or tube), plane, ellipsoid, cube";
+const KERNELS: &str = "blender, blinn, wyvill, osaka, inverse-square";
+
+/// Shape types and the type-specific keys that apply to each.
+const NODE_TYPES: &[(&str, &[&str])] = &[
+    ("sphere", &["radius"]),
+    ("box", &["size"]),
+    ("rounded-box", &["size", "radius"]),
+    ("torus", &["major", "minor"]),
+    ("cylinder", &["radius", "height"]),
+    ("capsule", &["from", "to", "radius"]),
+    ("plane", &["normal", "offset"]),
+    ("group", &["group"]),
+    ("union", &["children"]),
+    ("intersection", &["children"]),
+    ("difference", &["children"]),
+    ("smooth-union", &["k", "children"]),
+    ("smooth-intersection", &["k", "children"]),
+    ("smooth-difference", &["k", "children"]),
+];
+
+/// 1-based line and column (in characters) of byte `offset` in `text`.
+pub(super) fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let mut o = offset.min(text.len());
+    while !text.is_char_boundary(o) {
+        o -= 1;
+    }
+    let before = &text[..o];
+    let line = before.matches('\n').count() + 1;
+    let start = before.rfind('\n').map_or(0, |i| i + 1);
+    (line, before[start..].chars().count() + 1)
+}
+
+/// toml's message, in the words of the scene format, naming the key when the error is about
+/// a value (toml's messages about values do not say whose value it is).
+fn syntax_message(text: &str, start: usize, message: &str) -> String {
+    let mut m = message.trim().to_string();
+    for (from, to) in [
+        ("expected f64", "expected a number"),
+        ("expected i64", "expected an integer"),
+        ("expected a sequence", "expected an array"),
+        ("invalid type: map", "invalid type: table"),
+        ("invalid type: sequence", "invalid type: array"),
+    ] {
+        m = m.replace(from, to);
+    }
+    if !m.starts_with("invalid") {
+        return m;
+    }
+    let mut o = start.min(text.len());
+    while !text.is_char_boundary(o) {
+        o -= 1;
+    }
+    let line_start = text[..o].rfind('\n').map_or(0, |i| i + 1);
+    let before = text[line_start..o].trim_end();
+    if let Some(lhs) = before.strip_suffix('=') {
+        let lhs = lhs.trim_end();
+        let key: String = lhs
+            .chars()
+            .rev()
+            .take_while(|c| c.is_alphanumeric() || matches!(c, '_' | '-' | '"' | '\''))
+            .collect::<Vec<_>>()
+            .into_iter()
+            .rev()
+            .collect();
+        let key = key.trim_matches(['"', '\'']);
+        if !key.is_empty() {
+            return format!("{key}: {m}");
+        }
+    } else if before.is_empty() && text[o..].starts_with('[') && !text[o..].starts_with("[[") {
+        let header: String = text[o + 1..].chars().take_while(|&c| c != ']').collect();
+        let header = header.trim();
+        if m.contains("expected an array") {
+            return format!("{header}: {m}; write [[{header}]] for each entry");
+        }
+        return format!("{header}: {m}");
+    }
+    m
+}
+
+/// Parses and validates a scene.
+pub(super) fn parse(text: &str, name: &str) -> Result<Scene, SceneError> {
+    let raw: RawScene = toml::from_str(text).map_err(|e| {
+        let start = e.span().map_or(0, |s| s.start);
+        let (line, column) = line_col(text, start);
+        SceneError::Syntax {
+            name: name.to_string(),
+            line,
+            column,
+            message: syntax_message(text, start, e.message()),
+        }
+    })?;
+    let mut cx = Cx {
+        name,
+        text,
+        spans: HashMap::new(),
+    };
+    let mut scene = cx.scene(&raw)?;
+    scene.source = name.to_string();
+    build::validate(&scene).map_err(|p| cx.problem(&p))?;
+    if scene.mesh.bounds.is_none() {
+        check_bounded(&scene).map_err(|p| cx.problem(&p))?;
+    }
+    Ok(scene)
+}
+
+/// A scene without `[mesh]` bounds must have finite, non-empty bounds.
+fn check_bounded(scene: &Scene) -> Result<(), Problem> {
+    let items = build::items(scene).map_err(|m| Problem {
+        owner: String::new(),
+        key: String::new(),
+        message: m,
+    })?;
+    let boxes: Vec<(String, crate::field::Aabb)> =
+        items.iter().map(|(p, f)| (p.clone(), f.bounds())).collect();
+    let all = boxes
+        .iter()
+        .fold(crate::field::Aabb::EMPTY, |a, (_, b)| a.union(b));
+    if all.is_empty() {
+        let owner = boxes.first().map(|(p, _)| p.clone()).unwrap_or_default();
+        return Err(Problem {
+            owner,
+            key: String::new(),
+            message: "the scene's surface is empty: its bounds contain no point (an \
+                      intersection of shapes that do not meet?)"
+                .to_string(),
+        });
+    }
+    if !all.is_finite() {
+        let owner = boxes
+            .iter()
+            .find(|(_, b)| !b.is_empty() && !b.is_finite())
+            .map(|(p, _)| p.clone())
+            .unwrap_or_default();
+        return Err(Problem {
+            owner,
+            key: String::new(),
+            message: "this shape is unbounded (it has a plane), so the scene cannot be meshed \
+                      without [mesh] bounds = { min = [x, y, z], max = [x, y, z] }"
+                .to_string(),
+        });
+    }
+    Ok(())
+}
+
+struct Cx<'a> {
+    name: &'a str,
+    text: &'a str,
+    /// Span of the value (or table header) at each path.
+    spans: HashMap<String, Range<usize>>,
+}
+
+impl Cx<'_> {
+    fn at(&self, span: Range<usize>, message: String) -> SceneError {
+        let (line, column) = line_col(self.text, span.start);
+        SceneError::Invalid {
+            name: self.name.to_string(),
+            line,
+            column,
+            message,
+        }
+    }
+
+    /// `p` located at the span recorded for its path, or for the nearest enclosing path.
+    fn problem(&self, p: &Problem) -> SceneError {
+        let mut path = p.path();
+        let span = loop {
+            if let Some(s) = self.spans.get(&path) {
+                break s.clone();
+            }
+            match path.rfind(['.', '[']) {
+                Some(i) => path.truncate(i),
+                None => break 0..0,
+            }
+        };
+        self.at(span, p.message.clone())
+    }
+
+    fn rec(&mut self, path: String, span: Range<usize>) {
+        self.spans.insert(path, span);
+    }
+
+    fn finite(&self, key: &str, v: &Num) -> Result<f32, SceneError> {
+        let x = *v.get_ref();
+        if !x.is_finite() {
+            return Err(self.at(v.span(), not_finite(key, x)));
+        }
+        let f = x as f32;
+        if !f.is_finite() {
+            return Err(self.at(
+                v.span(),
+                format!(
+                    "{key} is too large (the limit is about 3.4e38), found {}",
+                    fmt_num(x)
+                ),
+            ));
+        }
+        Ok(f)
+    }
+
+    fn num(&mut self, at: &str, key: &str, v: &Num) -> Result<f32, SceneError> {
+        self.rec(format!("{at}.{key}"), v.span());
+        self.finite(key, v)
+    }
+
+    fn opt_num(
+        &mut self,
+        at: &str,
+        key: &str,
+        v: &Option<Num>,
+        default: f32,
+    ) -> Result<f32, SceneError> {
+        match v {
+            Some(v) => self.num(at, key, v),
+            None => Ok(default),
+        }
+    }
+
+    fn comps<const N: usize>(
+        &mut self,
+        at: &str,
+        key: &str,
+        a: &[Num; N],
+    ) -> Result<[f32; N], SceneError> {
+        let mut out = [0.0; N];
+        for (i, c) in a.iter().enumerate() {
+            self.rec(format!("{at}.{key}[{i}]"), c.span());
+            let x = *c.get_ref();
+            if !x.is_finite() {
+                return Err(self.at(
+                    c.span(),
+                    format!("{key} must hold finite numbers, found {}", fmt_num(x)),
+                ));
+            }
+            out[i] = self.finite(key, c)?;
+        }
+        Ok(out)
+    }
+
+    fn vec3(&mut self, at: &str, key: &str, v: &Arr3) -> Result<Vec3, SceneError> {
+        self.rec(format!("{at}.{key}"), v.span());
+        Ok(Vec3::from_array(self.comps(at, key, v.get_ref())?))
+    }
+
+    fn num_or3(&mut self, at: &str, key: &str, v: &Spanned<NumOr3>) -> Result<Vec3, SceneError> {
+        self.rec(format!("{at}.{key}"), v.span());
+        match v.get_ref() {
+            NumOr3::One(x) => Ok(Vec3::splat(
+                self.finite(key, &Spanned::new(v.span(), *x))?,
+            )),
+            NumOr3::Three(a) => Ok(Vec3::from_array(self.comps(at, key, a)?)),
+        }
+    }
+
+    /// `rotation` (a quaternion `[w, x, y, z]`) or `rotation_deg` (Euler angles in degrees:
+    /// about x, then y, then z, all in the fixed frame), normalised.
+    fn rotation(
+        &mut self,
+        at: &str,
+        quat: &Option<Arr4>,
+        deg: &Option<Arr3>,
+    ) -> Result<Quat, SceneError> {
+        match (quat, deg) {
+            (Some(_), Some(d)) => Err(self.at(
+                d.span(),
+                "give either rotation (a quaternion [w, x, y, z]) or rotation_deg (Euler \
+                 angles in degrees), not both"
+                    .to_string(),
+            )),
+            (Some(q), None) => {
+                self.rec(format!("{at}.rotation"), q.span());
+                let [w, x, y, z] = self.comps(at, "rotation", q.get_ref())?;
+                let q2 = Quat::from_xyzw(x, y, z, w);
+                if q2.length() <= 1e-6 {
+                    return Err(self.at(
+                        q.span(),
+                        "rotation must be a non-zero quaternion [w, x, y, z]".to_string(),
+                    ));
+                }
+                Ok(q2.normalize())
+            }
+            (None, Some(d)) => {
+                self.rec(format!("{at}.rotation"), d.span());
+                let [x, y, z] = self.comps(at, "rotation_deg", d.get_ref())?;
+                Ok((Quat::from_rotation_z(z.to_radians())
+                    * Quat::from_rotation_y(y.to_radians())
+                    * Quat::from_rotation_x(x.to_radians()))
+                .normalize())
+            }
+            (None, None) => Ok(Quat::IDENTITY),
+        }
+    }
+
+    fn scene(&mut self, r: &RawScene) -> Result<Scene, SceneError> {
+        let mesh = match &r.mesh {
+            Some(m) => self.mesh(m)?,
+            None => MeshSettings::default(),
+        };
+        let mut groups = Vec::with_capacity(r.group.len());
+        for (i, g) in r.group.iter().enumerate() {
+            groups.push(self.group(format!("group[{i}]"), g)?);
+        }
+        let mut shapes = Vec::with_capacity(r.shape.len());
+        for (i, n) in r.shape.iter().enumerate() {
+            shapes.push(self.node(format!("shape[{i}]"), n)?);
+        }
+        Ok(Scene {
+            mesh,
+            groups,
+            shapes,
+            source: String::new(),
+        })
+    }
+
+    fn mesh(&mut self, m: &Spanned<RawMesh>) -> Result<MeshSettings, SceneError> {
+        let at = "mesh";
+        self.rec(at.to_string(), m.span());
+        let r = m.get_ref();
+        let resolution = match &r.resolution {
+            Some(v) => {
+                if let Some(msg) = build::resolution_message(*v.get_ref()) {
+                    return Err(self.at(v.span(), msg));
+                }
+                Some(*v.get_ref() as u32)
+            }
+            None => None,
+        };
+        let cell_size = match &r.cell_size {
+            Some(v) => Some(self.num(at, "cell_size", v)?),
+            None => None,
+        };
+        let bounds = match &r.bounds {
+            Some(b) => {
+                let at = "mesh.bounds";
+                self.rec(at.to_string(), b.span());
+                Some(Bounds {
+                    min: self.vec3(at, "min", &b.get_ref().min)?,
+                    max: self.vec3(at, "max", &b.get_ref().max)?,
+                })
+            }
+            None => None,
+        };
+        Ok(MeshSettings {
+            resolution,
+            cell_size,
+            bounds,
+        })
+    }
+
+    fn group(&mut self, at: String, g: &Spanned<RawGroup>) -> Result<Group, SceneError> {
+        self.rec(at.clone(), g.span());
+        let r = g.get_ref();
+        let name = r.name.as_ref().map(|n| {
+            self.rec(format!("{at}.name"), n.span());
+            n.get_ref().clone()
+        });
+        let kernel_name = match &r.kernel {
+            Some(k) => {
+                let s = k.get_ref().as_str();
+                if !["blender", "blinn", "wyvill", "osaka", "inverse-square"].contains(&s) {
+                    return Err(self.at(
+                        k.span(),
+                        format!("unknown kernel {s:?}; expected one of: {KERNELS}"),
+                    ));
+                }
+                s
+            }
+            None => "blender",
+        };
+        for (key, v, applies) in [
+            ("blobbiness", &r.blobbiness, "blinn"),
+            ("cutoff", &r.cutoff, "inverse-square"),
+        ] {
+            if let Some(v) = v {
+                if kernel_name != applies {
+                    return Err(self.at(
+                        v.span(),
+                        format!(
+                            "{key} applies only to kernel = \"{applies}\", and this group's \
+                             kernel is \"{kernel_name}\""
+                        ),
+                    ));
+                }
+            }
+        }
+        let kernel = match kernel_name {
+            "blinn" => KernelSpec::Blinn {
+                blobbiness: self.opt_num(
+                    &at,
+                    "blobbiness",
+                    &r.blobbiness,
+                    KernelSpec::DEFAULT_BLOBBINESS,
+                )?,
+            },
+            "wyvill" => KernelSpec::Wyvill,
+            "osaka" => KernelSpec::Osaka,
+            "inverse-square" => KernelSpec::InverseSquare {
+                cutoff: self.opt_num(&at, "cutoff", &r.cutoff, KernelSpec::DEFAULT_CUTOFF)?,
+            },
+            _ => KernelSpec::Blender,
+        };
+        let threshold = self.opt_num(&at, "threshold", &r.threshold, 0.6)?;
+        let mut elements = Vec::new();
+        if let Some(list) = &r.element {
+            self.rec(format!("{at}.element"), list.span());
+            elements.reserve(list.get_ref().len());
+            for (j, e) in list.get_ref().iter().enumerate() {
+                elements.push(self.element(format!("{at}.element[{j}]"), e)?);
+            }
+        }
+        Ok(Group {
+            name,
+            threshold,
+            kernel,
+            elements,
+        })
+    }
+
+    fn element(&mut self, at: String, e: &Spanned<RawElement>) -> Result<Element, SceneError> {
+        self.rec(at.clone(), e.span());
+        let r = e.get_ref();
+        let kind = match &r.kind {
+            Some(t) => {
+                self.rec(format!("{at}.type"), t.span());
+                match t.get_ref().as_str() {
+                    "ball" => ElementType::Ball,
+                    "capsule" | "tube" => ElementType::Capsule,
+                    "plane" => ElementType::Plane,
+                    "ellipsoid" => ElementType::Ellipsoid,
+                    "cube" => ElementType::Cube,
+                    other => {
+                        return Err(self.at(
+                            t.span(),
+                            format!(
+                                "unknown element type {other:?}; expected one of: {ELEMENT_TYPES}"
+                            ),
+                        ));
+                    }
+                }
+            }
+            None => ElementType::Ball,
+        };
+        let radius = self.opt_num(&at, "radius", &r.radius, 2.0)?;
+        let stiffness = self.opt_num(&at, "stiffness", &r.stiffness, 2.0)?;
+        if kind == ElementType::Ball {
+            if let Some(s) = &r.size {
+                return Err(self.at(
+                    s.span(),
+                    "size does not apply to a ball (capsules, planes, ellipsoids and cubes \
+                     have sizes)"
+                        .to_string(),
+                ));
+            }
+        }
+        let (center, rotation, size) = match (&r.from, &r.to) {
+            (None, None) => (
+                match &r.center {
+                    Some(c) => self.vec3(&at, "center", c)?,
+                    None => Vec3::ZERO,
+                },
+                self.rotation(&at, &r.rotation, &r.rotation_deg)?,
+                match &r.size {
+                    Some(s) => Some(self.num_or3(&at, "size", s)?),
+                    None => None,
+                },
+            ),
+            (a, b) => {
+                let first = a.as_ref().or(b.as_ref()).map_or(0..0, |v| v.span());
+                if kind != ElementType::Capsule {
+                    return Err(self.at(
+                        first,
+                        format!(
+                            "from and to apply only to capsule elements, and this element is \
+                             {} {}",
+                            article(kind.name()),
+                            kind.name()
+                        ),
+                    ));
+                }
+                let (Some(a), Some(b)) = (a, b) else {
+                    return Err(self.at(
+                        first,
+                        "a capsule given by its end points needs both from and to".to_string(),
+                    ));
+                };
+                let spans = [
+                    ("center", r.center.as_ref().map(|v| v.span())),
+                    ("size", r.size.as_ref().map(|v| v.span())),
+                    ("rotation", r.rotation.as_ref().map(|v| v.span())),
+                    ("rotation_deg", r.rotation_deg.as_ref().map(|v| v.span())),
+                ];
+                for (key, span) in spans {
+                    if let Some(span) = span {
+                        return Err(self.at(
+                            span,
+                            format!(
+                                "{key} cannot be combined with from and to, which give the \
+                                 capsule's centre, length and direction"
+                            ),
+                        ));
+                    }
+                }
+                let pa = self.vec3(&at, "from", a)?;
+                let pb = self.vec3(&at, "to", b)?;
+                let d = pb - pa;
+                let len = d.length();
+                if !(len > 0.0 && len.is_finite()) {
+                    return Err(self.at(
+                        b.span(),
+                        "from and to must be different points".to_string(),
+                    ));
+                }
+                for key in ["center", "rotation", "size"] {
+                    self.rec(format!("{at}.{key}"), a.span());
+                }
+                (
+                    (pa + pb) * 0.5,
+                    Quat::from_rotation_arc(Vec3::X, d / len),
+                    Some(Vec3::new(len * 0.5, 1.0, 1.0)),
+                )
+            }
+        };
+        Ok(Element {
+            kind,
+            center,
+            rotation,
+            radius,
+            stiffness,
+            size,
+            negative: r.negative.unwrap_or(false),
+        })
+    }
+
+    fn node(&mut self, at: String, n: &Spanned<RawNode>) -> Result<Node, SceneError> {
+        self.rec(at.clone(), n.span());
+        let r = n.get_ref();
+        let tspan = r.kind.span();
+        self.rec(format!("{at}.type"), tspan.clone());
+        let t = r.kind.get_ref().as_str();
+        let Some(&(t, allowed)) = NODE_TYPES.iter().find(|(name, _)| *name == t) else {
+            let names: Vec<&str> = NODE_TYPES.iter().map(|(n, _)| *n).collect();
+            return Err(self.at(
+                tspan,
+                format!(
+                    "unknown shape type {t:?}; expected one of: {}",
+                    names.join(", ")
+                ),
+            ));
+        };
+        let present = [
+            ("radius", r.radius.as_ref().map(|v| v.span())),
+            ("size", r.size.as_ref().map(|v| v.span())),
+            ("major", r.major.as_ref().map(|v| v.span())),
+            ("minor", r.minor.as_ref().map(|v| v.span())),
+            ("height", r.height.as_ref().map(|v| v.span())),
+            ("from", r.from.as_ref().map(|v| v.span())),
+            ("to", r.to.as_ref().map(|v| v.span())),
+            ("normal", r.normal.as_ref().map(|v| v.span())),
+            ("offset", r.offset.as_ref().map(|v| v.span())),
+            ("group", r.group.as_ref().map(|v| v.span())),
+            ("k", r.k.as_ref().map(|v| v.span())),
+            ("children", r.children.as_ref().map(|v| v.span())),
+        ];
+        for (key, span) in present {
+            if let Some(span) = span {
+                if !allowed.contains(&key) {
+                    return Err(self.at(
+                        span,
+                        format!(
+                            "{key} does not apply to {} {t} (its keys are: {}, and translate, \
+                             rotation or rotation_deg, scale)",
+                            article(t),
+                            allowed.join(", ")
+                        ),
+                    ));
+                }
+            }
+        }
+        let need = |cx: &Self, key: &str| {
+            cx.at(
+                tspan.clone(),
+                format!(
+                    "{} {t} needs {key} (its keys are: {})",
+                    article(t),
+                    allowed.join(", ")
+                ),
+            )
+        };
+        macro_rules! req {
+            ($field:ident, $conv:ident) => {
+                match &r.$field {
+                    Some(v) => self.$conv(&at, stringify!($field), v)?,
+                    None => return Err(need(self, stringify!($field))),
+                }
+            };
+        }
+        let children = |cx: &mut Self| -> Result<Vec<Node>, SceneError> {
+            let Some(list) = &r.children else {
+                return Err(need(cx, "children"));
+            };
+            cx.rec(format!("{at}.children"), list.span());
+            list.get_ref()
+                .iter()
+                .enumerate()
+                .map(|(j, c)| cx.node(format!("{at}.children[{j}]"), c))
+                .collect()
+        };
+        let shape = match t {
+            "sphere" => Shape::Sphere {
+                radius: req!(radius, num),
+            },
+            "box" => Shape::Box {
+                size: req!(size, num_or3),
+            },
+            "rounded-box" => Shape::RoundedBox {
+                size: req!(size, num_or3),
+                radius: req!(radius, num),
+            },
+            "torus" => Shape::Torus {
+                major: req!(major, num),
+                minor: req!(minor, num),
+            },
+            "cylinder" => Shape::Cylinder {
+                radius: req!(radius, num),
+                height: req!(height, num),
+            },
+            "capsule" => Shape::Capsule {
+                from: req!(from, vec3),
+                to: req!(to, vec3),
+                radius: req!(radius, num),
+            },
+            "plane" => Shape::Plane {
+                normal: req!(normal, vec3),
+                offset: self.opt_num(&at, "offset", &r.offset, 0.0)?,
+            },
+            "group" => match &r.group {
+                Some(g) => {
+                    self.rec(format!("{at}.group"), g.span());
+                    Shape::Group {
+                        group: g.get_ref().clone(),
+                    }
+                }
+                None => return Err(need(self, "group")),
+            },
+            "union" => Shape::Union {
+                children: children(self)?,
+            },
+            "intersection" => Shape::Intersection {
+                children: children(self)?,
+            },
+            "difference" => Shape::Difference {
+                children: children(self)?,
+            },
+            "smooth-union" => Shape::SmoothUnion {
+                k: req!(k, num),
+                children: children(self)?,
+            },
+            "smooth-intersection" => Shape::SmoothIntersection {
+                k: req!(k, num),
+                children: children(self)?,
+            },
+            _ => Shape::SmoothDifference {
+                k: req!(k, num),
+                children: children(self)?,
+            },
+        };
+        Ok(Node {
+            translate: match &r.translate {
+                Some(v) => self.vec3(&at, "translate", v)?,
+                None => Vec3::ZERO,
+            },
+            rotation: self.rotation(&at, &r.rotation, &r.rotation_deg)?,
+            scale: match &r.scale {
+                Some(v) => self.num_or3(&at, "scale", v)?,
+                None => Vec3::ONE,
+            },
+            shape,
+        })
+    }
+}
