@@ -38,6 +38,14 @@ pub trait BrickSource: Sync {
     /// `(0,0,0)` is grid node `b * BRICK`. Nodes past the end of the grid may hold anything.
     fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill;
 
+    /// False when the surface cannot cross the cube of `size`³ bricks whose first brick is
+    /// `b` (a coarse test that lets extraction skip empty space in large steps). The
+    /// default answers true.
+    fn may_cross(&self, b: [u32; 3], size: u32) -> bool {
+        let _ = (b, size);
+        true
+    }
+
     /// The value at a grid node, for central-difference normals; indices are clamped to the grid.
     fn node(&self, i: i64, j: i64, k: i64) -> f32;
 
@@ -70,10 +78,11 @@ impl<'a, F: Field + ?Sized> FieldSource<'a, F> {
         self.evaluated.load(Ordering::Relaxed)
     }
 
-    fn brick_box(&self, b: [u32; 3]) -> Aabb {
+    /// The world box of the `size`³ bricks starting at brick `b` (clamped to the grid).
+    fn brick_box(&self, b: [u32; 3], size: u32) -> Aabb {
         let lo = [0, 1, 2].map(|a| (b[a] as usize * BRICK) as f32);
         let hi = [0, 1, 2]
-            .map(|a| ((b[a] as usize * BRICK + BRICK).min(self.grid.dims[a] as usize - 1)) as f32);
+            .map(|a| (((b[a] + size) as usize * BRICK).min(self.grid.dims[a] as usize - 1)) as f32);
         Aabb::new(
             self.grid.position(lo[0], lo[1], lo[2]),
             self.grid.position(hi[0], hi[1], hi[2]),
@@ -91,7 +100,7 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
     }
 
     fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
-        let bx = self.brick_box(b);
+        let bx = self.brick_box(b, 1);
         let r = self.field.range(&bx);
         // Zero counts as outside: a brick whose values are all >= 0 or all < 0 has no surface.
         if r.lo >= 0.0 || r.hi < 0.0 {
@@ -118,6 +127,11 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
         self.evaluated
             .fetch_add(BRICK_LEN as u64, Ordering::Relaxed);
         BrickFill::Filled
+    }
+
+    fn may_cross(&self, b: [u32; 3], size: u32) -> bool {
+        let r = self.field.range(&self.brick_box(b, size));
+        r.lo < 0.0 && r.hi >= 0.0
     }
 
     fn node(&self, i: i64, j: i64, k: i64) -> f32 {

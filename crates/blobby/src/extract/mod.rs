@@ -205,30 +205,27 @@ pub fn extract(
         Method::Mc33 => CellRule::Mc33,
         Method::Classic => CellRule::Classic,
     };
-    let total = nb.iter().map(|&n| n as u64).product::<u64>();
+    let candidates = candidate_bricks(src, nb);
+    let total = candidates.len() as u64;
     let done = AtomicU64::new(0);
-    // Bricks in z-slabs of whole rows, for parallel work in a fixed order.
-    let rows: Vec<[u32; 2]> = (0..nb[2])
-        .flat_map(|z| (0..nb[1]).map(move |y| [y, z]))
-        .collect();
     let cancelled = || {
         opts.cancel
             .as_ref()
             .is_some_and(|c| c.load(Ordering::Relaxed))
     };
-    let per_row: Vec<Vec<BrickMesh>> = rows
-        .par_iter()
-        .map_init(Worker::new, |w, &[y, z]| {
+    let per_chunk: Vec<Vec<BrickMesh>> = candidates
+        .par_chunks(16)
+        .map_init(Worker::new, |w, chunk| {
             let mut out = Vec::new();
             if cancelled() {
                 return out;
             }
-            for x in 0..nb[0] {
-                if let Some(bm) = brick_mesh(src, &grid, [x, y, z], rule, w) {
+            for &b in chunk {
+                if let Some(bm) = brick_mesh(src, &grid, b, rule, w) {
                     out.push(bm);
                 }
             }
-            let d = done.fetch_add(nb[0] as u64, Ordering::Relaxed) + nb[0] as u64;
+            let d = done.fetch_add(chunk.len() as u64, Ordering::Relaxed) + chunk.len() as u64;
             if let Some(p) = &opts.progress {
                 p(d, total);
             }
@@ -238,7 +235,7 @@ pub fn extract(
     if cancelled() {
         return Err(ExtractError::Cancelled);
     }
-    let bricks: Vec<BrickMesh> = per_row.into_iter().flatten().collect();
+    let bricks: Vec<BrickMesh> = per_chunk.into_iter().flatten().collect();
     let mut stats = ExtractStats {
         cells: grid.cells().iter().map(|&c| c as u64).product(),
         active_bricks: bricks.len() as u64,
@@ -248,6 +245,35 @@ pub fn extract(
     let mesh = merge(&bricks, nb, &grid, src, opts)?;
     stats.active_bricks = bricks.len() as u64;
     Ok((mesh, stats))
+}
+
+/// The bricks the surface may cross, found by splitting the brick grid as an octree and
+/// dropping every block that [`BrickSource::may_cross`] rules out, so that the work follows
+/// the surface rather than the grid. The order is fixed (it does not depend on threads).
+fn candidate_bricks(src: &dyn BrickSource, nb: [u32; 3]) -> Vec<[u32; 3]> {
+    let mut size = nb.iter().copied().max().unwrap_or(1).next_power_of_two();
+    let mut level = vec![[0u32; 3]];
+    while size > 1 {
+        let half = size / 2;
+        level = level
+            .par_iter()
+            .flat_map_iter(|&o| {
+                (0..8u32).filter_map(move |c| {
+                    let b = [
+                        o[0] + (c & 1) * half,
+                        o[1] + ((c >> 1) & 1) * half,
+                        o[2] + ((c >> 2) & 1) * half,
+                    ];
+                    let inside = (0..3).all(|a| b[a] < nb[a]);
+                    (inside && (half == 1 || src.may_cross(b, half))).then_some(b)
+                })
+            })
+            .collect();
+        size = half;
+    }
+    // Leaves in brick order (z, y, x).
+    level.sort_unstable_by_key(|b| (b[2], b[1], b[0]));
+    level
 }
 
 fn brick_mesh(
