@@ -2,10 +2,12 @@
 //! library does the work. Exit status: 0 success, 1 the work failed, 2 bad arguments or input.
 
 use anyhow::{Context, Result, anyhow, bail};
-use blobby::extract::{ExtractOptions, Method, NormalMode, extract};
+use blobby::extract::{
+    ExtractError, ExtractOptions, Method, NormalMode, VolumeOptions, extract, extract_volume,
+};
 use blobby::grid::{Grid3, Resolution};
 use blobby::mesh::Mesh;
-use blobby::sample::{DenseSource, FieldSource};
+use blobby::sample::FieldSource;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::ffi::OsString;
 use std::io::IsTerminal;
@@ -267,78 +269,29 @@ fn mesh_volume(
     opts: &ExtractOptions,
     timings: &mut serde_json::Map<String, serde_json::Value>,
 ) -> Result<Mesh> {
-    let t = Instant::now();
-    let vol = read_volume(path)?;
-    vol.check_finite()
-        .map_err(|e| bad(anyhow::Error::new(e).context(format!("{}", path.display()))))?;
-    timings.insert("read".into(), t.elapsed().as_secs_f64().into());
     if a.resolution.is_some() || a.cell_size.is_some() {
         return Err(bad(anyhow!(
             "--resolution and --cell-size apply to scenes; a volume is meshed at its own sampling"
         )));
     }
     let t = Instant::now();
-    // Relative values, negative inside (above the iso level).
-    let pad = a.close as usize;
-    let d = vol.dims;
-    let dims = [d[0] + 2 * pad, d[1] + 2 * pad, d[2] + 2 * pad];
-    let n = dims.iter().try_fold(1usize, |acc, &x| acc.checked_mul(x));
-    let n = n.ok_or_else(|| bad(anyhow!("volume too large")))?;
-    if d.iter().any(|&x| x < 2) {
-        return Err(bad(anyhow!(
-            "{}: a volume needs at least 2 samples along each axis, found {:?}",
-            path.display(),
-            d
-        )));
-    }
-    let mut values = vec![0f32; n];
-    let (lo, hi) = vol.value_range();
-    let pad_value = (((hi - iso).abs().max((lo - iso).abs()) + 1.0) * 1e6) as f32;
-    if pad == 1 {
-        values.fill(pad_value);
-    }
-    for k in 0..d[2] {
-        for j in 0..d[1] {
-            for i in 0..d[0] {
-                let v = iso - vol.get(i, j, k);
-                values[(i + pad) + dims[0] * ((j + pad) + dims[1] * (k + pad))] = v as f32;
-            }
-        }
-    }
-    let grid = Grid3 {
-        origin: blobby::glam::Vec3::splat(-(pad as f32)),
-        spacing: blobby::glam::Vec3::ONE,
-        dims: dims.map(|x| x as u32),
-    };
-    timings.insert("sample".into(), t.elapsed().as_secs_f64().into());
+    let vol = read_volume(path)?;
+    timings.insert("read".into(), t.elapsed().as_secs_f64().into());
     let t = Instant::now();
-    let src = DenseSource::new(grid, &values).ok_or_else(|| anyhow!("internal: grid size"))?;
-    let mut o = opts.clone();
-    if o.normals == NormalMode::Gradient {
-        o.normals = NormalMode::Grid;
-    }
-    let (mut mesh, _) = extract(&src, &o)?;
+    let vo = VolumeOptions {
+        extract: opts.clone(),
+        close: a.close,
+        ..Default::default()
+    };
+    let mesh = extract_volume(&vol, iso, &vo).map_err(|e| {
+        let input = !matches!(
+            e,
+            ExtractError::Cancelled | ExtractError::TooManyVertices(_)
+        );
+        let e = anyhow::Error::new(e).context(path.display().to_string());
+        if input { bad(e) } else { e }
+    })?;
     timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
-    // Index space to world: p = origin + A i; normals by the inverse transpose.
-    let ax = vol.axes;
-    let a3 = blobby::glam::DMat3::from_cols(ax[0].into(), ax[1].into(), ax[2].into());
-    let org = blobby::glam::DVec3::from(vol.origin);
-    let nt = a3.inverse().transpose();
-    for p in &mut mesh.positions {
-        let w = org + a3 * blobby::glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-        *p = w.as_vec3().to_array();
-    }
-    for nrm in &mut mesh.normals {
-        let w = (nt * blobby::glam::DVec3::new(nrm[0] as f64, nrm[1] as f64, nrm[2] as f64))
-            .normalize_or_zero();
-        *nrm = w.as_vec3().to_array();
-    }
-    if a3.determinant() < 0.0 {
-        // A mirrored frame turns the winding inside out; the normals stay outward.
-        for t in &mut mesh.triangles {
-            t.swap(1, 2);
-        }
-    }
     Ok(mesh)
 }
 

@@ -14,6 +14,9 @@
 //! interpolant's isosurface in every cell (see [`cell`]).
 
 pub mod cell;
+mod volume;
+
+pub use volume::{Inside, VolumeOptions, extract_volume};
 
 use crate::field::Field;
 use crate::grid::{CORNERS, EDGE_AXIS, EDGES, Grid3, GridError, Resolution, human_bytes};
@@ -107,6 +110,12 @@ pub enum ExtractError {
     /// Stopped by the caller.
     #[error("extraction cancelled")]
     Cancelled,
+    /// The input volume cannot be meshed.
+    #[error(transparent)]
+    Volume(#[from] crate::volume::VolumeError),
+    /// Other bad input.
+    #[error("{0}")]
+    Input(String),
 }
 
 /// Counters from one extraction.

@@ -509,9 +509,45 @@ impl MetaGroupField {
     fn eval_list(&self, list: &[u32], points: &[Vec3], out: &mut [f32]) {
         out.fill(self.threshold);
         for &i in list {
-            let e = &self.prep[i as usize];
+            self.accumulate(&self.prep[i as usize], points, out);
+        }
+    }
+
+    /// Subtracts one element's contribution at every point. The kernel and element type are
+    /// matched once per element, so the inner loops are monomorphic.
+    fn accumulate(&self, e: &Prepared, points: &[Vec3], out: &mut [f32]) {
+        #[inline(always)]
+        fn ball<K: Fn(f32) -> f32>(e: &Prepared, k: K, points: &[Vec3], out: &mut [f32]) {
             for (o, &p) in out.iter_mut().zip(points) {
-                *o -= e.contribution(&self.kernel, p);
+                *o -= e.s * k((p - e.center).length_squared() * e.inv_r2);
+            }
+        }
+        match (e.kind, self.kernel) {
+            // A ball's distance does not depend on its rotation.
+            (MetaKind::Ball, Kernel::Blender) => ball(
+                e,
+                |u| {
+                    let q = (1.0 - u).max(0.0);
+                    q * q * q
+                },
+                points,
+                out,
+            ),
+            (MetaKind::Ball, Kernel::Wyvill) => ball(
+                e,
+                |u| {
+                    let u = u.min(1.0);
+                    let u2 = u * u;
+                    1.0 - 4.0 / 9.0 * u2 * u + 17.0 / 9.0 * u2 - 22.0 / 9.0 * u
+                },
+                points,
+                out,
+            ),
+            (MetaKind::Ball, k) => ball(e, |u| k.eval(u).0, points, out),
+            (_, k) => {
+                for (o, &p) in out.iter_mut().zip(points) {
+                    *o -= e.contribution(&k, p);
+                }
             }
         }
     }
@@ -574,9 +610,7 @@ impl Field for MetaGroupField {
             None => {
                 out.fill(self.threshold);
                 for e in self.prep.iter().filter(|e| e.support.overlaps(region)) {
-                    for (o, &p) in out.iter_mut().zip(points) {
-                        *o -= e.contribution(&self.kernel, p);
-                    }
+                    self.accumulate(e, points, out);
                 }
             }
         }
