@@ -2,8 +2,8 @@
 
 use super::{Bounds, Element, Group, KernelSpec, MAX_RESOLUTION, MAX_STIFFNESS, MeshSettings};
 use super::{Node, Scene, Shape};
-use crate::field::{Aabb, BoxedField, Csg, CsgOp, Field, Interval, MetaGroupField, Sdf};
 use crate::field::Transformed;
+use crate::field::{Aabb, BoxedField, Csg, CsgOp, Field, Interval, MetaGroupField, Sdf};
 use glam::{Quat, Vec3};
 use std::collections::HashMap;
 use std::sync::Arc;

@@ -189,12 +189,12 @@ pub struct Group {
     /// The name shapes refer to it by (unique, non-empty).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
-    /// The iso level of the summed contributions (> 0).
-    #[serde(default = "default_threshold")]
-    pub threshold: f32,
     /// The kernel, with its parameter.
     #[serde(flatten)]
     pub kernel: KernelSpec,
+    /// The iso level of the summed contributions (> 0).
+    #[serde(default = "default_threshold")]
+    pub threshold: f32,
     /// The elements (at least one, and at least one not negative).
     #[serde(default, rename = "element")]
     pub elements: Vec<Element>,
@@ -256,7 +256,7 @@ impl KernelSpec {
 }
 
 /// The five metaball element types.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ElementType {
     /// A point.
@@ -396,6 +396,9 @@ impl Element {
 /// `world = translate + rotation * (scale * local)`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Node {
+    /// What the node is.
+    #[serde(flatten)]
+    pub shape: Shape,
     /// Translation.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub translate: Vec3,
@@ -405,9 +408,6 @@ pub struct Node {
     /// Scale per axis (each > 0).
     #[serde(default = "one", skip_serializing_if = "is_one")]
     pub scale: Vec3,
-    /// What the node is.
-    #[serde(flatten)]
-    pub shape: Shape,
 }
 
 impl Node {
@@ -640,8 +640,75 @@ impl Scene {
 
     /// The group named `name`.
     pub fn group(&self, name: &str) -> Option<&Group> {
-        self.groups
-            .iter()
-            .find(|g| g.name.as_deref() == Some(name))
+        self.groups.iter().find(|g| g.name.as_deref() == Some(name))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::raw::line_col;
+    use super::*;
+
+    #[test]
+    fn line_col_counts_characters_from_one() {
+        let t = "ab\nçd = 1\r\nx";
+        assert_eq!(line_col(t, 0), (1, 1));
+        assert_eq!(line_col(t, 2), (1, 3));
+        assert_eq!(line_col(t, 3), (2, 1));
+        // "ç" is two bytes: the byte after it is column 2.
+        assert_eq!(line_col(t, 5), (2, 2));
+        // Inside a character, and past the end.
+        assert_eq!(line_col(t, 4), (2, 1));
+        assert_eq!(line_col(t, 100), (3, 2));
+    }
+
+    #[test]
+    fn errors_display_as_file_line_column() {
+        let e = parse("[[group]]\n[[group.element]]\nradius = 0\n", "s.toml").unwrap_err();
+        assert!(matches!(
+            e,
+            SceneError::Invalid {
+                line: 3,
+                column: 10,
+                ..
+            }
+        ));
+        assert_eq!(e.to_string(), "s.toml:3:10: radius must be > 0, found 0");
+        let e = parse("[[group]]\nradius = 1\n", "s.toml").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                SceneError::Syntax {
+                    line: 2,
+                    column: 1,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(e.to_string().contains("unknown field `radius`"));
+    }
+
+    #[test]
+    fn type_errors_name_the_key() {
+        let e = parse("[[shape]]\ntype = \"sphere\"\nradius = true\n", "s.toml").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "s.toml:3:10: radius: invalid type: boolean `true`, expected a number"
+        );
+        let e = parse("[[shape]]\n{ type = 1 }\n", "s.toml").unwrap_err();
+        assert_eq!(e.location(), Some((2, 1)));
+    }
+
+    #[test]
+    fn a_minimal_scene() {
+        let s = parse("[[group]]\n[[group.element]]\n", "s.toml").unwrap();
+        assert_eq!(s.element_count(), 1);
+        assert_eq!(s.source, "s.toml");
+        assert!(s.group("x").is_none());
+        let f = s.build().unwrap();
+        // Blender's defaults: radius 2, stiffness 2, threshold 0.6.
+        assert!((f.value(Vec3::ZERO) - (0.6 - 2.0)).abs() < 1e-6);
+        assert_eq!(f.value(Vec3::new(2.5, 0.0, 0.0)), 0.6);
     }
 }

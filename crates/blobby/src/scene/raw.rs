@@ -104,11 +104,12 @@ enum NumOr3 {
 
 impl<'de> Deserialize<'de> for NumOr3 {
     fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        const EXPECTING: &str = "a number or an array of 3 numbers";
         struct V;
         impl<'de> Visitor<'de> for V {
             type Value = NumOr3;
             fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str("a number or an array of 3 numbers")
+                f.write_str(EXPECTING)
             }
             fn visit_i64<E: de::Error>(self, v: i64) -> Result<NumOr3, E> {
                 Ok(NumOr3::One(v as f64))
@@ -122,7 +123,7 @@ impl<'de> Deserialize<'de> for NumOr3 {
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<NumOr3, A::Error> {
                 let mut next = |i: usize| -> Result<Num, A::Error> {
                     seq.next_element::<Num>()?
-                        .ok_or_else(|| de::Error::invalid_length(i, &self_expecting()))
+                        .ok_or_else(|| de::Error::invalid_length(i, &EXPECTING))
                 };
                 let a = [next(0)?, next(1)?, next(2)?];
                 let mut extra = 3;
@@ -130,13 +131,10 @@ impl<'de> Deserialize<'de> for NumOr3 {
                     extra += 1;
                 }
                 if extra > 3 {
-                    return Err(de::Error::invalid_length(extra, &self_expecting()));
+                    return Err(de::Error::invalid_length(extra, &EXPECTING));
                 }
                 Ok(NumOr3::Three(a))
             }
-        }
-        fn self_expecting() -> &'static str {
-            "a number or an array of 3 numbers"
         }
         d.deserialize_any(V)
     }
@@ -389,9 +387,7 @@ impl Cx<'_> {
     fn num_or3(&mut self, at: &str, key: &str, v: &Spanned<NumOr3>) -> Result<Vec3, SceneError> {
         self.rec(format!("{at}.{key}"), v.span());
         match v.get_ref() {
-            NumOr3::One(x) => Ok(Vec3::splat(
-                self.finite(key, &Spanned::new(v.span(), *x))?,
-            )),
+            NumOr3::One(x) => Ok(Vec3::splat(self.finite(key, &Spanned::new(v.span(), *x))?)),
             NumOr3::Three(a) => Ok(Vec3::from_array(self.comps(at, key, a)?)),
         }
     }
@@ -421,7 +417,13 @@ impl Cx<'_> {
                         "rotation must be a non-zero quaternion [w, x, y, z]".to_string(),
                     ));
                 }
-                Ok(q2.normalize())
+                // Normalise, but keep a quaternion that is already unit to the last bits
+                // (so that a written scene parses back to the same values).
+                Ok(if (q2.length() - 1.0).abs() > 1e-6 {
+                    q2.normalize()
+                } else {
+                    q2
+                })
             }
             (None, Some(d)) => {
                 self.rec(format!("{at}.rotation"), d.span());
@@ -649,10 +651,9 @@ impl Cx<'_> {
                 let d = pb - pa;
                 let len = d.length();
                 if !(len > 0.0 && len.is_finite()) {
-                    return Err(self.at(
-                        b.span(),
-                        "from and to must be different points".to_string(),
-                    ));
+                    return Err(
+                        self.at(b.span(), "from and to must be different points".to_string())
+                    );
                 }
                 for key in ["center", "rotation", "size"] {
                     self.rec(format!("{at}.{key}"), a.span());
