@@ -4,32 +4,20 @@
 //! once per case.
 
 use blobby::extract::{ExtractOptions, NormalMode, extract, extract_field_stats};
-use blobby::field::{Kernel, MetaElement, MetaGroup, MetaGroupField};
 use blobby::grid::{Grid3, Resolution};
 use blobby::sample::DenseSource;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use glam::Vec3;
 use std::time::Duration;
 
-/// 1,000 balls on a noisy spherical shell (deterministic).
-fn thousand_balls() -> MetaGroupField {
-    let mut g = MetaGroup::new(Kernel::Blender, 0.6);
-    let mut s = 0x1234_5678u64;
-    let mut rnd = || {
-        s ^= s << 13;
-        s ^= s >> 7;
-        s ^= s << 17;
-        (s >> 11) as f32 / (1u64 << 53) as f32
-    };
-    for i in 0..1000 {
-        let y = 1.0 - 2.0 * (i as f32 + 0.5) / 1000.0;
-        let r = (1.0 - y * y).sqrt();
-        let phi = i as f32 * 2.399_963;
-        let shell = 10.0 + 1.5 * rnd();
-        let c = Vec3::new(r * phi.cos(), y, r * phi.sin()) * shell;
-        g.push(MetaElement::ball(c, 1.2 + 0.6 * rnd()));
-    }
-    g.build()
+/// The 1,000-ball example scene (1,050 balls along a trefoil knot).
+fn thousand_balls() -> Box<dyn blobby::field::Field> {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/thousand-balls.toml");
+    blobby::scene::load(&path)
+        .expect("scene")
+        .build()
+        .expect("field")
 }
 
 fn blobs_volume(n: usize) -> Vec<f32> {
@@ -75,7 +63,7 @@ fn metaballs(c: &mut Criterion) {
         .measurement_time(Duration::from_secs(8))
         .warm_up_time(Duration::from_secs(1));
     for n in [128u32, 256, 512, 1024] {
-        let (m, st) = extract_field_stats(&field, Resolution::Cells(n), &opts).unwrap();
+        let (m, st) = extract_field_stats(&*field, Resolution::Cells(n), &opts).unwrap();
         eprintln!(
             "thousand_balls/{n}: {} triangles, {} of {} cells crossed, {} nodes evaluated ({:.2}% of the grid)",
             m.triangles.len(),
@@ -85,7 +73,7 @@ fn metaballs(c: &mut Criterion) {
             100.0 * st.evaluated as f64 / st.cells as f64
         );
         group.bench_function(format!("{n}/{}tris", m.triangles.len()), |b| {
-            b.iter(|| extract_field_stats(&field, Resolution::Cells(n), &opts).unwrap())
+            b.iter(|| extract_field_stats(&*field, Resolution::Cells(n), &opts).unwrap())
         });
     }
     group.finish();
