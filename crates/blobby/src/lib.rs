@@ -26,6 +26,7 @@
 
 pub mod extract;
 pub mod field;
+pub mod filter;
 pub mod grid;
 pub mod io;
 pub mod mesh;

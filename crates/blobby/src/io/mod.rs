@@ -4,10 +4,15 @@
 //! format also has stream functions in its module. Writers produce the same bytes for the
 //! same mesh, and [`write_mesh`] replaces its target atomically ([`write_atomic`]).
 
+pub mod dicom;
 pub mod gltf;
 mod mesh_common;
 mod mesh_format;
+pub mod nifti;
+pub mod npy;
 pub mod nrrd;
+pub mod raw;
+pub mod vtk;
 pub mod obj;
 pub mod ply;
 pub mod stl;

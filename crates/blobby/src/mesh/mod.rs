@@ -1,6 +1,8 @@
 //! Triangle meshes: the [`Mesh`] type, normals, validation.
 
+pub mod decimate;
 mod normals;
+pub mod process;
 mod validate;
 
 pub(crate) use normals::face_normal;
