@@ -3,9 +3,10 @@
 use super::{ExtractError, ExtractOptions, NormalMode, extract};
 use crate::grid::Grid3;
 use crate::mesh::Mesh;
-use crate::sample::DenseSource;
+use crate::sample::{BRICK, BRICK_NODES, BrickFill, BrickSource};
 use crate::volume::Volume;
 use glam::{DMat3, DVec3, Vec3};
+use std::cell::RefCell;
 
 /// Which side of the iso level is inside.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -47,40 +48,25 @@ pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Me
     }
     let pad = opts.close as usize;
     let dims = [d[0] + 2 * pad, d[1] + 2 * pad, d[2] + 2 * pad];
-    let n = dims[0] * dims[1] * dims[2];
-    let bytes = n as u64 * 4;
-    if bytes > opts.extract.memory_limit {
-        return Err(ExtractError::Grid(crate::grid::GridError::TooLarge {
-            dims: dims.map(|x| x as u64),
-            needed: crate::grid::human_bytes(bytes as f64),
-            limit: crate::grid::human_bytes(opts.extract.memory_limit as f64),
-        }));
-    }
-    // Values relative to the iso level, negative inside.
     let sign = match opts.inside {
         Inside::Above => 1.0,
         Inside::Below => -1.0,
     };
     let (lo, hi) = vol.value_range();
     let pad_value = (((hi - iso).abs().max((lo - iso).abs()) + 1.0) * 1e6) as f32;
-    let mut values = vec![pad_value; n];
-    let mut row = vec![0f32; d[0]];
-    for k in 0..d[2] {
-        for j in 0..d[1] {
-            vol.copy_brick_f32([0, j, k], [d[0], 1, 1], &mut row)?;
-            let o = pad + dims[0] * ((j + pad) + dims[1] * (k + pad));
-            for (dst, &v) in values[o..o + d[0]].iter_mut().zip(&row) {
-                *dst = (sign * (iso - v as f64)) as f32;
-            }
-        }
-    }
     let grid = Grid3 {
         origin: Vec3::splat(-(pad as f32)),
         spacing: Vec3::ONE,
         dims: dims.map(|x| x as u32),
     };
-    let src =
-        DenseSource::new(grid, &values).ok_or_else(|| ExtractError::Input("grid size".into()))?;
+    let src = VolumeSource {
+        vol,
+        grid,
+        pad,
+        sign,
+        iso,
+        pad_value,
+    };
     let mut eo = opts.extract.clone();
     if eo.normals == NormalMode::Gradient {
         eo.normals = NormalMode::Grid;
@@ -109,4 +95,111 @@ pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Me
         }
     }
     Ok(mesh)
+}
+
+/// Serves a [`Volume`] brick by brick, converting each brick's samples from the stored type
+/// (no f32 copy of the whole volume), relative to the iso level, with an optional layer of
+/// outside samples around it.
+struct VolumeSource<'a> {
+    vol: &'a Volume,
+    grid: Grid3,
+    pad: usize,
+    sign: f64,
+    iso: f64,
+    pad_value: f32,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+impl VolumeSource<'_> {
+    #[inline]
+    fn rel(&self, v: f32) -> f32 {
+        (self.sign * (self.iso - v as f64)) as f32
+    }
+}
+
+impl BrickSource for VolumeSource<'_> {
+    fn grid(&self) -> &Grid3 {
+        &self.grid
+    }
+
+    fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
+        let d = self.vol.dims;
+        let gd = self.grid.dims.map(|x| x as usize);
+        // Grid node n (padded) is volume voxel n - pad.
+        let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
+        let mut vlo = [0usize; 3];
+        let mut vhi = [0usize; 3];
+        for a in 0..3 {
+            let first = base[a];
+            let last = (base[a] + BRICK).min(gd[a] - 1);
+            vlo[a] = first.saturating_sub(self.pad).min(d[a]);
+            vhi[a] = (last + 1).saturating_sub(self.pad).min(d[a]);
+        }
+        let size = [0, 1, 2].map(|a| vhi[a].saturating_sub(vlo[a]));
+        let mut inside = false;
+        let mut outside = false;
+        SCRATCH.with(|s| {
+            let mut s = s.borrow_mut();
+            let n = size[0] * size[1] * size[2];
+            s.resize(n, 0.0);
+            let ok = n == 0 || self.vol.copy_brick_f32(vlo, size, &mut s[..n]).is_ok();
+            for z in 0..BRICK_NODES {
+                let k = (base[2] + z).min(gd[2] - 1);
+                for y in 0..BRICK_NODES {
+                    let j = (base[1] + y).min(gd[1] - 1);
+                    let o = (y + BRICK_NODES * z) * BRICK_NODES;
+                    for x in 0..BRICK_NODES {
+                        let i = (base[0] + x).min(gd[0] - 1);
+                        let idx = [i, j, k];
+                        let mut local = [0usize; 3];
+                        let mut inside_vol = ok;
+                        for a in 0..3 {
+                            let v = idx[a] as isize - self.pad as isize - vlo[a] as isize;
+                            if v < 0 || v as usize >= size[a] {
+                                inside_vol = false;
+                            } else {
+                                local[a] = v as usize;
+                            }
+                        }
+                        let v = if inside_vol {
+                            self.rel(s[local[0] + size[0] * (local[1] + size[1] * local[2])])
+                        } else {
+                            self.pad_value
+                        };
+                        out[o + x] = v;
+                        inside |= v < 0.0;
+                        outside |= v >= 0.0;
+                    }
+                }
+            }
+        });
+        if inside && outside {
+            BrickFill::Filled
+        } else {
+            BrickFill::Skip
+        }
+    }
+
+    fn node(&self, i: i64, j: i64, k: i64) -> f32 {
+        let g = self.grid.dims.map(|x| x as i64);
+        let c = [
+            i.clamp(0, g[0] - 1),
+            j.clamp(0, g[1] - 1),
+            k.clamp(0, g[2] - 1),
+        ];
+        let p = self.pad as i64;
+        let d = self.vol.dims.map(|x| x as i64);
+        let v = [c[0] - p, c[1] - p, c[2] - p];
+        if (0..3).all(|a| v[a] >= 0 && v[a] < d[a]) {
+            self.rel(
+                self.vol
+                    .get_f32(v[0] as usize, v[1] as usize, v[2] as usize),
+            )
+        } else {
+            self.pad_value
+        }
+    }
 }
