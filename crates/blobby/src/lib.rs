@@ -31,6 +31,7 @@ pub mod grid;
 pub mod io;
 pub mod mesh;
 pub mod sample;
+pub mod stats;
 pub mod scene;
 pub mod volume;
 
