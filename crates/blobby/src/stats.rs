@@ -95,7 +95,12 @@ impl Histogram {
     /// (use a coarse histogram, 64 to 256 bins, for 2 or 3 levels).
     pub fn multi_otsu(&self, levels: usize) -> Option<Vec<f64>> {
         let n = self.counts.len();
-        if self.total() == 0 || !(self.max > self.min) || levels == 0 || levels > 3 || n <= levels {
+        if self.total() == 0
+            || self.max.partial_cmp(&self.min) != Some(std::cmp::Ordering::Greater)
+            || levels == 0
+            || levels > 3
+            || n <= levels
+        {
             return None;
         }
         // Prefix sums of counts and of count * bin centre.
