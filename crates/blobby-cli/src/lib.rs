@@ -132,7 +132,14 @@ where
             return code;
         }
     };
-    match run(&cli) {
+    // A panic is a bug, but it still gets a message and the "work failed" status.
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&cli)))
+        .unwrap_or_else(|_| {
+            Err(anyhow!(
+                "internal error (a bug in blobby; please report it)"
+            ))
+        });
+    match result {
         Ok(()) => 0,
         Err(e) => {
             let marker = BadInput.to_string();
@@ -147,6 +154,14 @@ where
             if input { 2 } else { 1 }
         }
     }
+}
+
+/// Whether an extraction error is the user's (too fine a resolution, a bad grid) rather than
+/// a failure of the work.
+fn extract_error(e: ExtractError) -> anyhow::Error {
+    let input = !matches!(e, ExtractError::Cancelled);
+    let e = anyhow::Error::new(e);
+    if input { bad(e) } else { e }
 }
 
 /// Runs a parsed command line.
@@ -223,8 +238,8 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             .scene
             .as_deref()
             .ok_or_else(|| bad(anyhow!("no scene given")))?;
-        if a.close {
-            return Err(bad(anyhow!("--close applies to --volume only")));
+        if a.close || a.iso.is_some() {
+            return Err(bad(anyhow!("--close and --iso apply to --volume only")));
         }
         let scene = blobby::scene::load(path).map_err(bad)?;
         let field = scene.build().map_err(bad)?;
@@ -233,16 +248,20 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         let t = Instant::now();
         let grid = Grid3::fit(&field.bounds(), res, 1).map_err(bad)?;
         let src = FieldSource::new(&*field, grid);
-        let (mesh, _) = extract(&src, &opts).map_err(|e| {
-            let big = matches!(e, blobby::extract::ExtractError::Grid(_));
-            let e = anyhow::Error::new(e);
-            if big { bad(e) } else { e }
-        })?;
+        let (mesh, stats) = extract(&src, &opts).map_err(extract_error)?;
+        if stats.boundary_crossings > 0 && !quiet {
+            eprintln!(
+                "warning: the surface reaches the edge of the sampled bounds; the mesh is open there (set larger [mesh] bounds)"
+            );
+        }
         timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
         mesh
     };
     if let Some(pb) = pb {
         pb.finish_and_clear();
+    }
+    if mesh.triangles.is_empty() && !quiet {
+        eprintln!("warning: the surface is empty (nothing is inside at this level)");
     }
     let t = Instant::now();
     blobby::io::write_mesh(&a.output, &mesh).context("writing the mesh")?;

@@ -278,3 +278,58 @@ fn volume_is_meshed_in_world_coordinates() {
     let rep = blobby::mesh::validate(&blobby::io::read_mesh(&out).unwrap());
     assert!(rep.is_closed_manifold(), "{rep}");
 }
+
+#[test]
+fn surfaces_reaching_the_grid_edge_mesh_with_a_warning() {
+    let d = tmpdir("edge");
+    // A plane clipped by explicit bounds at 8 cells per axis (a multiple of the brick size).
+    let scene = write(
+        &d,
+        "plane.toml",
+        b"[mesh]\ncell_size = 0.5\nbounds = { min = [-1.5, -1.5, -1.5], max = [1.5, 1.5, 1.5] }\n\n[[shape]]\ntype = \"plane\"\nnormal = [0, 0, 1]\noffset = 0.1\n",
+    );
+    let out = d.join("plane.ply");
+    let r = blobby(&["mesh", &scene, "-o", out.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    assert!(stderr(&r).contains("edge"), "{}", stderr(&r));
+    let rep = blobby::mesh::validate(&blobby::io::read_mesh(&out).unwrap());
+    assert!(
+        rep.is_manifold() && rep.is_oriented() && rep.boundary_edges > 0,
+        "{rep}"
+    );
+    // A 9x9x9 volume whose surface leaves it, without --close.
+    let mut t = b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 9 9 9\nencoding: raw\n\n".to_vec();
+    for _k in 0..9 {
+        for _j in 0..9 {
+            for i in 0..9u8 {
+                t.push(i);
+            }
+        }
+    }
+    let p = write(&d, "ramp.nrrd", &t);
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        &p,
+        "--iso",
+        "3.5",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let rep = blobby::mesh::validate(&blobby::io::read_mesh(&out).unwrap());
+    assert!(rep.is_manifold() && rep.boundary_edges > 0, "{rep}");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        &p,
+        "--iso",
+        "3.5",
+        "--close",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let rep = blobby::mesh::validate(&blobby::io::read_mesh(&out).unwrap());
+    assert!(rep.is_closed_manifold(), "{rep}");
+}

@@ -126,6 +126,9 @@ impl Grid3 {
             return Err(GridError::Unbounded);
         }
         let size = bounds.size();
+        if !size.is_finite() {
+            return Err(GridError::Unbounded);
+        }
         let longest = size.max_element().max(1e-6);
         let h = match res {
             Resolution::Cells(n) => {

@@ -108,22 +108,23 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
         }
         let g = &self.grid;
         let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
-        POINTS.with(|pts| {
-            let mut pts = pts.borrow_mut();
-            pts.clear();
-            for z in 0..BRICK_NODES {
-                for y in 0..BRICK_NODES {
-                    for x in 0..BRICK_NODES {
-                        // Nodes past the grid are clamped onto its last node.
-                        let i = (base[0] + x).min(g.dims[0] as usize - 1);
-                        let j = (base[1] + y).min(g.dims[1] as usize - 1);
-                        let k = (base[2] + z).min(g.dims[2] as usize - 1);
-                        pts.push(g.position(i as f32, j as f32, k as f32));
-                    }
+        // Taken out of the thread-local for the call, so that a field which itself runs
+        // parallel work (and so may re-enter here on this thread) finds it free.
+        let mut pts = POINTS.with(|p| std::mem::take(&mut *p.borrow_mut()));
+        pts.clear();
+        for z in 0..BRICK_NODES {
+            for y in 0..BRICK_NODES {
+                for x in 0..BRICK_NODES {
+                    // Nodes past the grid are clamped onto its last node.
+                    let i = (base[0] + x).min(g.dims[0] as usize - 1);
+                    let j = (base[1] + y).min(g.dims[1] as usize - 1);
+                    let k = (base[2] + z).min(g.dims[2] as usize - 1);
+                    pts.push(g.position(i as f32, j as f32, k as f32));
                 }
             }
-            self.field.values_in(&bx, &pts, out);
-        });
+        }
+        self.field.values_in(&bx, &pts, out);
+        POINTS.with(|p| *p.borrow_mut() = pts);
         self.evaluated
             .fetch_add(BRICK_LEN as u64, Ordering::Relaxed);
         BrickFill::Filled

@@ -515,3 +515,38 @@ fn every_tie_pattern_of_one_cell() {
         .collect();
     report(failures, 6561);
 }
+
+#[test]
+fn surfaces_cut_by_the_grid_boundary_stay_manifold() {
+    // Unpadded volumes whose surface leaves the grid, with cell counts that are and are not
+    // multiples of the brick size: open meshes, but every edge used at most twice, consistent
+    // orientation, and the boundary crossings reported.
+    for n in [9usize, 12, 17, 33] {
+        let dims = [n, n + 3, n];
+        let mut rng = Rng(n as u64);
+        let v: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|i| (i % dims[0]) as f32 - 3.5 + 0.3 * rng.value())
+            .collect();
+        let vol = Vol { dims, v };
+        let grid = Grid3 {
+            origin: Vec3::ZERO,
+            spacing: Vec3::ONE,
+            dims: dims.map(|d| d as u32),
+        };
+        let src = DenseSource::new(grid, &vol.v).unwrap();
+        for method in [Method::Mc33, Method::Classic] {
+            let opts = ExtractOptions {
+                method,
+                normals: NormalMode::Grid,
+                ..Default::default()
+            };
+            let (m, stats) = extract(&src, &opts).unwrap();
+            let r = validate(&m);
+            assert!(stats.boundary_crossings > 0);
+            assert!(r.boundary_edges > 0, "{r}");
+            assert_eq!(r.non_manifold_edges, 0, "{n}: {r}");
+            assert_eq!(r.orientation_errors, 0, "{n}: {r}");
+            assert_eq!(r.degenerate_triangles + r.duplicate_vertices, 0, "{n}: {r}");
+        }
+    }
+}

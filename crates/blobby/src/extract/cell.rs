@@ -399,7 +399,16 @@ impl CellPolygons {
                 }
             }
             if roots_in > 1 || roots_out > 1 {
-                uf = interior_partition(&vd);
+                // The sweep's joins added to the faces' (so that rounding in the sweep can
+                // never split what the exact face deciders joined).
+                let mut inner = interior_partition(&vd);
+                for a in 0..8 {
+                    for b in a + 1..8 {
+                        if inner.find(a) == inner.find(b) {
+                            uf.union(a, b);
+                        }
+                    }
+                }
             }
         }
         // Loops.

@@ -116,6 +116,16 @@ pub enum ExtractError {
     /// Other bad input.
     #[error("{0}")]
     Input(String),
+    /// The mesh would exceed the memory limit.
+    #[error(
+        "the mesh would need more than the memory limit of {limit} (over {triangles} triangles so far); use a coarser resolution"
+    )]
+    OutputTooLarge {
+        /// Triangles made when the limit was reached.
+        triangles: u64,
+        /// Human-readable limit.
+        limit: String,
+    },
 }
 
 /// Counters from one extraction.
@@ -129,6 +139,9 @@ pub struct ExtractStats {
     pub evaluated: u64,
     /// Cells crossed by the surface.
     pub surface_cells: u64,
+    /// Crossed grid edges on the grid's outer faces: when not zero, the surface reaches the
+    /// edge of the grid and the mesh is open there (give larger bounds, or close the volume).
+    pub boundary_crossings: u64,
 }
 
 /// Samples `field` at `res` (one cell of margin around its bounds) and extracts its zero set.
@@ -165,6 +178,7 @@ struct BrickMesh {
     shared: Vec<(u64, u32)>,
     owned: Vec<bool>,
     surface_cells: u64,
+    boundary_crossings: u64,
 }
 
 struct Worker {
@@ -208,6 +222,12 @@ pub fn extract(
     opts: &ExtractOptions,
 ) -> Result<(Mesh, ExtractStats), ExtractError> {
     let grid = *src.grid();
+    if grid.dims.iter().any(|&d| d < 2) {
+        return Err(ExtractError::Input(format!(
+            "a grid needs at least 2 nodes per axis, found {:?}",
+            grid.dims
+        )));
+    }
     check_memory(&grid, opts.memory_limit)?;
     let nb = brick_dims(&grid);
     let rule = match opts.method {
@@ -217,10 +237,16 @@ pub fn extract(
     let candidates = candidate_bricks(src, nb);
     let total = candidates.len() as u64;
     let done = AtomicU64::new(0);
+    // Output size so far, to stop before the mesh outgrows the memory limit.
+    let made_tris = AtomicU64::new(0);
+    let made_verts = AtomicU64::new(0);
+    let too_large = AtomicBool::new(false);
     let cancelled = || {
-        opts.cancel
-            .as_ref()
-            .is_some_and(|c| c.load(Ordering::Relaxed))
+        too_large.load(Ordering::Relaxed)
+            || opts
+                .cancel
+                .as_ref()
+                .is_some_and(|c| c.load(Ordering::Relaxed))
     };
     let per_chunk: Vec<Vec<BrickMesh>> = candidates
         .par_chunks(16)
@@ -231,6 +257,12 @@ pub fn extract(
             }
             for &b in chunk {
                 if let Some(bm) = brick_mesh(src, &grid, b, rule, w) {
+                    let t = made_tris.fetch_add(bm.tris.len() as u64, Ordering::Relaxed);
+                    let v = made_verts.fetch_add(bm.positions.len() as u64, Ordering::Relaxed);
+                    // About 100 bytes per vertex and 24 per triangle while bricks are held.
+                    if v > u32::MAX as u64 || (v * 100 + t * 24) > opts.memory_limit {
+                        too_large.store(true, Ordering::Relaxed);
+                    }
                     out.push(bm);
                 }
             }
@@ -241,6 +273,12 @@ pub fn extract(
             out
         })
         .collect();
+    if too_large.load(Ordering::Relaxed) {
+        return Err(ExtractError::OutputTooLarge {
+            triangles: made_tris.load(Ordering::Relaxed),
+            limit: human_bytes(opts.memory_limit as f64),
+        });
+    }
     if cancelled() {
         return Err(ExtractError::Cancelled);
     }
@@ -250,6 +288,7 @@ pub fn extract(
         active_bricks: bricks.len() as u64,
         evaluated: bricks.len() as u64 * BRICK_LEN as u64,
         surface_cells: bricks.iter().map(|b| b.surface_cells).sum(),
+        boundary_crossings: bricks.iter().map(|b| b.boundary_crossings).sum(),
     };
     let mesh = merge(&bricks, nb, &grid, src, opts)?;
     stats.active_bricks = bricks.len() as u64;
@@ -313,6 +352,7 @@ fn brick_mesh(
         shared: Vec::new(),
         owned: Vec::new(),
         surface_cells: 0,
+        boundary_crossings: 0,
     };
     let n = BRICK_NODES;
     let mut local = [0u32; 12];
@@ -332,11 +372,8 @@ fn brick_mesh(
                 let extra_base = bm.positions.len() as u32;
                 for (i, &p) in w.cell.extra.iter().enumerate() {
                     let _ = i;
-                    bm.positions.push(grid.position(
-                        (base[0] + x) as f32 + p.x,
-                        (base[1] + y) as f32 + p.y,
-                        (base[2] + z) as f32 + p.z,
-                    ));
+                    bm.positions
+                        .push(world(grid, [base[0] + x, base[1] + y, base[2] + z], p));
                     bm.keys.push(u64::MAX);
                     bm.ts.push(0.0);
                     bm.owned.push(true);
@@ -367,14 +404,16 @@ fn brick_mesh(
                     let g = [0, 1, 2].map(|a| (base[a] + ln[a]) as u64);
                     let key = (g[0] + dims[0] * (g[1] + dims[1] * g[2])) * 3 + axis as u64;
                     let p = w.cell.points[e];
-                    bm.positions.push(grid.position(
-                        (base[0] + x) as f32 + p.x,
-                        (base[1] + y) as f32 + p.y,
-                        (base[2] + z) as f32 + p.z,
-                    ));
+                    bm.positions
+                        .push(world(grid, [base[0] + x, base[1] + y, base[2] + z], p));
                     bm.keys.push(key);
                     bm.ts.push(w.cell.t[e]);
-                    let owned = ln.iter().all(|&c| c < BRICK);
+                    // Half-open bricks, except that the last brick along an axis also owns
+                    // the grid's last node plane.
+                    let owned = (0..3).all(|a| ln[a] < BRICK || base[a] + ln[a] == cells[a]);
+                    if (0..3).any(|a| a != axis && (g[a] == 0 || g[a] + 1 == dims[a])) {
+                        bm.boundary_crossings += 1;
+                    }
                     bm.owned.push(owned);
                     if owned && ln.contains(&0) {
                         bm.shared.push((key, idx));
@@ -406,6 +445,15 @@ fn brick_mesh(
     (!bm.tris.is_empty()).then_some(bm)
 }
 
+/// World position of cell-local point `p` in the cell at node `c`, computed in f64 so that the
+/// small offsets of tied crossings survive the rounding to f32.
+fn world(grid: &Grid3, c: [usize; 3], p: Vec3) -> Vec3 {
+    let o = grid.origin.as_dvec3();
+    let h = grid.spacing.as_dvec3();
+    let i = glam::DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + p.as_dvec3();
+    (o + i * h).as_vec3()
+}
+
 fn merge(
     bricks: &[BrickMesh],
     nb: [u32; 3],
@@ -426,17 +474,24 @@ fn merge(
     if total > u32::MAX as u64 {
         return Err(ExtractError::TooManyVertices(total));
     }
-    // Global index of every local vertex, brick by brick.
+    // Each local vertex: owned (its rank in the brick), found in its owner brick, or an
+    // orphan (the owner did not make it: possible only where two bricks' rounding disagrees
+    // about a node on their common face); orphans are shared by key after all bricks.
+    enum Entry {
+        Own(u32),
+        Ref(u32),
+        Orphan(u64),
+    }
     let dims = grid.dims.map(|d| d as u64);
-    let maps: Vec<Vec<u32>> = bricks
+    let entries: Vec<Vec<Entry>> = bricks
         .par_iter()
         .zip(offsets.par_iter())
         .map(|(b, &off)| {
             let mut rank = off as u32;
-            let mut map = Vec::with_capacity(b.keys.len());
+            let mut out = Vec::with_capacity(b.keys.len());
             for (i, &key) in b.keys.iter().enumerate() {
                 if b.owned[i] {
-                    map.push(rank);
+                    out.push(Entry::Own(rank));
                     rank += 1;
                     continue;
                 }
@@ -446,28 +501,63 @@ fn merge(
                     (node / dims[0]) % dims[1],
                     node / (dims[0] * dims[1]),
                 ];
-                let ob = g.map(|c| (c / BRICK as u64) as usize);
+                let ob = [0, 1, 2].map(|a| ((g[a] / BRICK as u64) as usize).min(nbu[a] - 1));
                 let oi = slot[ob[0] + nbu[0] * (ob[1] + nbu[1] * ob[2])];
                 let found = bricks.get(oi as usize).and_then(|o| {
                     o.shared
                         .binary_search_by_key(&key, |s| s.0)
                         .ok()
-                        .map(|k| o.shared[k].1)
+                        .map(|k| offsets[oi as usize] as u32 + o.shared[k].1)
                 });
-                let r = found.expect("the owner brick of a crossed edge always makes its vertex");
-                map.push(offsets[oi as usize] as u32 + r);
+                out.push(match found {
+                    Some(r) => Entry::Ref(r),
+                    None => Entry::Orphan(key),
+                });
             }
-            map
+            out
         })
         .collect();
+    // Orphans in (key, brick order): the first brick holding a key gives its position.
+    let mut orphans: Vec<(u64, usize, usize)> = Vec::new();
+    for (bi, es) in entries.iter().enumerate() {
+        for (li, e) in es.iter().enumerate() {
+            if let Entry::Orphan(k) = e {
+                orphans.push((*k, bi, li));
+            }
+        }
+    }
+    orphans.sort_unstable();
+    orphans.dedup_by_key(|o| o.0);
+    let total_all = total + orphans.len() as u64;
+    if total_all > u32::MAX as u64 {
+        return Err(ExtractError::TooManyVertices(total_all));
+    }
+    let maps: Vec<Vec<u32>> = entries
+        .par_iter()
+        .map(|es| {
+            es.iter()
+                .map(|e| match *e {
+                    Entry::Own(r) | Entry::Ref(r) => r,
+                    Entry::Orphan(k) => {
+                        let i = orphans.partition_point(|o| o.0 < k);
+                        (total + i as u64) as u32
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    drop(entries);
     let mut mesh = Mesh::new();
-    mesh.positions.reserve(total as usize);
+    mesh.positions.reserve(total_all as usize);
     for b in bricks {
         for (i, p) in b.positions.iter().enumerate() {
             if b.owned[i] {
                 mesh.positions.push(p.to_array());
             }
         }
+    }
+    for &(_, bi, li) in &orphans {
+        mesh.positions.push(bricks[bi].positions[li].to_array());
     }
     for (b, map) in bricks.iter().zip(&maps) {
         mesh.triangles
@@ -489,17 +579,24 @@ fn merge(
                 })
                 .collect();
             per.into_iter().for_each(|v| normals.extend(v));
-            // Added vertices and vanishing gradients: fall back to face normals.
+            for &(_, bi, li) in &orphans {
+                normals.push(vertex_normal(src, grid, &bricks[bi], li, mode).to_array());
+            }
+            // Added vertices and vanishing gradients: area-weighted face normals there.
             if normals.iter().any(|n| n == &[0.0; 3]) {
-                let mut fm = Mesh {
-                    positions: mesh.positions.clone(),
-                    normals: Vec::new(),
-                    triangles: mesh.triangles.clone(),
-                };
-                crate::mesh::face_normals_into(&mut fm);
-                for (n, f) in normals.iter_mut().zip(fm.normals) {
+                let mut acc = vec![Vec3::ZERO; normals.len()];
+                for t in &mesh.triangles {
+                    if t.iter().any(|&v| normals[v as usize] == [0.0; 3]) {
+                        let [a, b, c] = t.map(|v| Vec3::from(mesh.positions[v as usize]));
+                        let n = (b - a).cross(c - a);
+                        for &v in t {
+                            acc[v as usize] += n;
+                        }
+                    }
+                }
+                for (n, a) in normals.iter_mut().zip(acc) {
                     if n == &[0.0; 3] {
-                        *n = f;
+                        *n = a.try_normalize().unwrap_or(Vec3::Z).to_array();
                     }
                 }
             }

@@ -33,7 +33,18 @@ pub struct VolumeOptions {
 /// Extracts the isosurface `iso` of `vol`, placed by the volume's voxel-to-world frame
 /// (spacing, origin, directions; a mirrored frame keeps triangles outward).
 pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Mesh, ExtractError> {
+    vol.validate()?;
+    vol.check_geometry()?;
     vol.check_finite()?;
+    if vol.dims.iter().any(|&n| n + 2 > Grid3::MAX_DIM as usize) {
+        return Err(ExtractError::Input(format!(
+            "a volume of {}x{}x{} samples is larger than {} per axis",
+            vol.dims[0],
+            vol.dims[1],
+            vol.dims[2],
+            Grid3::MAX_DIM
+        )));
+    }
     if !iso.is_finite() {
         return Err(ExtractError::Input(format!(
             "the iso level must be finite, found {iso}"

@@ -78,10 +78,11 @@ impl Kernel {
                 if u >= 1.0 {
                     return (0.0, 0.0);
                 }
-                let e1 = (-b).exp();
-                let norm = 1.0 / (1.0 - e1);
+                // (e^{-bu} - e^{-b}) / (1 - e^{-b}) = e^{-b} expm1(b (1 - u)) / -expm1(-b),
+                // accurate for small b too.
+                let norm = -1.0 / (-b).exp_m1();
                 let e = (-b * u).exp();
-                ((e - e1) * norm, -b * e * norm)
+                ((-b).exp() * (b * (1.0 - u)).exp_m1() * norm, -b * e * norm)
             }
             Kernel::Osaka => {
                 if u >= 1.0 {
@@ -192,7 +193,10 @@ impl MetaElement {
             MetaKind::Ellipsoid => self.size * r,
             _ => self.core_half() + Vec3::splat(r),
         };
-        Aabb::centered(Vec3::ZERO, half).transformed(Mat3::from_quat(self.rotation), self.center)
+        // A little slack so that rounding at the rim never puts a contributing point outside.
+        let half = half * (1.0 + 1e-4) + Vec3::splat(1e-6 * r);
+        Aabb::centered(Vec3::ZERO, half)
+            .transformed(Mat3::from_quat(self.rotation.normalize()), self.center)
     }
 }
 
@@ -354,7 +358,15 @@ impl CullGrid {
                 }
             }
         };
-        each(&mut |c, _| counts[c + 1] += 1);
+        let mut items_total = 0u64;
+        each(&mut |c, _| {
+            counts[c + 1] += 1;
+            items_total += 1;
+        });
+        // u32 offsets; a grid this redundant would not help anyway.
+        if items_total > (1 << 31) {
+            return None;
+        }
         for i in 0..ncell {
             counts[i + 1] += counts[i];
         }
