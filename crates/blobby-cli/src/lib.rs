@@ -1,11 +1,14 @@
 //! The `blobby` command line: raw arguments become validated settings in one step, then the
 //! library does the work. Exit status: 0 success, 1 the work failed, 2 bad arguments or input.
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
 use blobby::extract::{
-    ExtractError, ExtractOptions, Method, NormalMode, VolumeOptions, extract, extract_volume,
+    ExtractError, ExtractOptions, Inside, Method, NormalMode, VolumeOptions, extract,
+    extract_volume,
 };
 use blobby::grid::{Grid3, Resolution};
+use blobby::io::VolumeReadOptions;
+use blobby::io::raw::RawOptions;
 use blobby::mesh::Mesh;
 use blobby::sample::FieldSource;
 use clap::{Parser, Subcommand, ValueEnum};
@@ -34,7 +37,7 @@ pub struct Cli {
 #[derive(Subcommand, Debug)]
 pub enum Command {
     /// Mesh a scene file (TOML) or a scalar volume (`--volume FILE.nrrd --iso V`).
-    Mesh(MeshArgs),
+    Mesh(Box<MeshArgs>),
     /// Report on a mesh (validation: watertight, manifold, genus, area, volume...) or a volume.
     Info(InfoArgs),
 }
@@ -45,19 +48,25 @@ pub struct MeshArgs {
     /// Scene file (TOML); see docs/scene-format.md.
     #[arg(required_unless_present = "volume", conflicts_with = "volume")]
     pub scene: Option<PathBuf>,
-    /// A scalar volume to mesh instead of a scene (NRRD: .nrrd or .nhdr).
+    /// A scalar volume to mesh instead of a scene: .nrrd/.nhdr, .nii/.nii.gz/.hdr, .npy, .raw
+    /// (with --dims and --dtype), .vtk, .vti, or a directory of DICOM slices.
     #[arg(long, requires = "iso")]
     pub volume: Option<PathBuf>,
-    /// Iso level for --volume; voxels above it are inside.
-    #[arg(long, allow_hyphen_values = true)]
-    pub iso: Option<f64>,
-    /// Output mesh; the format follows the extension (.ply, .stl, .obj, .glb).
+    /// Iso level for --volume; repeat it for several surfaces in one pass (skin and bone).
+    #[arg(long, allow_hyphen_values = true, action = clap::ArgAction::Append)]
+    pub iso: Vec<f64>,
+    /// Which side of the iso level is inside (volumes).
+    #[arg(long, value_enum, default_value_t = InsideArg::Above)]
+    pub inside: InsideArg,
+    /// Output mesh; the format follows the extension (.ply, .stl, .obj, .glb). With several
+    /// iso levels, .glb holds one named mesh per level; other formats get one file per level,
+    /// named STEM.iso-LEVEL.EXT.
     #[arg(short, long)]
     pub output: PathBuf,
-    /// Cells along the longest axis of the bounds.
+    /// Cells along the longest axis of the bounds (scenes).
     #[arg(long, conflicts_with = "cell_size", value_parser = clap::value_parser!(u32).range(1..=65536))]
     pub resolution: Option<u32>,
-    /// Cell size in world units.
+    /// Cell size in world units (scenes).
     #[arg(long, allow_hyphen_values = true)]
     pub cell_size: Option<f32>,
     /// Polygonisation method.
@@ -66,19 +75,80 @@ pub struct MeshArgs {
     /// Vertex normals.
     #[arg(long, value_enum, default_value_t = NormalsArg::Gradient)]
     pub normals: NormalsArg,
-    /// Close surfaces cut by the volume's boundary (volumes only).
+    /// Close surfaces cut by the volume's boundary (volumes).
     #[arg(long)]
     pub close: bool,
+    /// Gaussian smoothing of the volume before extraction, sigma in world units (mm).
+    #[arg(long, allow_hyphen_values = true)]
+    pub smooth: Option<f64>,
+    /// Keep every N-th sample along each axis (downsampling) before extraction.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=4096))]
+    pub step: Option<u32>,
+    /// Crop the volume to voxel indices X0,Y0,Z0,X1,Y1,Z1 (X1 etc. exclusive).
+    #[arg(long, value_delimiter = ',')]
+    pub roi: Option<Vec<usize>>,
+    /// Keep only the largest connected component of the mesh.
+    #[arg(long)]
+    pub keep_largest: bool,
+    /// Taubin smoothing of the mesh (volume preserving), this many iterations.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=10000))]
+    pub mesh_smooth: Option<u32>,
+    /// Decimate to about this many triangles, keeping the mesh closed and manifold.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(4..))]
+    pub decimate: Option<u64>,
+    /// Raw volumes: dimensions X,Y,Z.
+    #[arg(long, value_delimiter = ',')]
+    pub dims: Option<Vec<usize>>,
+    /// Raw volumes: scalar type (u8 i8 u16 i16 u32 i32 f32 f64).
+    #[arg(long)]
+    pub dtype: Option<String>,
+    /// Raw volumes: byte order.
+    #[arg(long, value_enum, default_value_t = EndianArg::Little)]
+    pub endian: EndianArg,
+    /// Voxel spacing X,Y,Z: the layout of a raw volume, or a frame for a .npy (replaces the
+    /// file's own spacing and directions otherwise).
+    #[arg(long, value_delimiter = ',')]
+    pub spacing: Option<Vec<f64>>,
+    /// World position X,Y,Z of the first voxel (raw and .npy volumes, or to replace the file's).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    pub origin: Option<Vec<f64>>,
+    /// Raw volumes: bytes to skip before the data.
+    #[arg(long, default_value_t = 0)]
+    pub header_bytes: u64,
+    /// DICOM directories with several series: the Series Instance UID or 1-based index.
+    #[arg(long)]
+    pub series: Option<String>,
     /// Print the seconds of each stage as one JSON object on stderr.
     #[arg(long)]
     pub timings: bool,
 }
 
+/// `--inside`.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum InsideArg {
+    /// Samples above the level are inside (bone in CT).
+    Above,
+    /// Samples below the level are inside.
+    Below,
+}
+
+/// `--endian`.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum EndianArg {
+    /// Little endian.
+    Little,
+    /// Big endian.
+    Big,
+}
+
 /// `blobby info`.
 #[derive(clap::Args, Debug)]
 pub struct InfoArgs {
-    /// A mesh (.ply, .stl, .obj, .glb) or a volume (.nrrd, .nhdr).
+    /// A mesh (.ply, .stl, .obj, .glb) or a volume (any format `mesh --volume` reads).
     pub file: PathBuf,
+    /// DICOM directories with several series: the Series Instance UID or 1-based index.
+    #[arg(long)]
+    pub series: Option<String>,
     /// Machine-readable output.
     #[arg(long)]
     pub json: bool,
@@ -192,8 +262,7 @@ fn progress_bar(quiet: bool) -> Option<indicatif::ProgressBar> {
 
 fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
     let t0 = Instant::now();
-    let format = blobby::io::MeshFormat::from_path(&a.output).map_err(bad)?;
-    let _ = format;
+    blobby::io::MeshFormat::from_path(&a.output).map_err(bad)?;
     let res = match (a.resolution, a.cell_size) {
         (Some(n), _) => Some(Resolution::Cells(n)),
         (None, Some(h)) => {
@@ -227,19 +296,25 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         }));
     }
     let mut timings = serde_json::Map::new();
-    let mesh = if let Some(vol) = &a.volume {
-        let iso = a.iso.ok_or_else(|| bad(anyhow!("--volume needs --iso")))?;
-        if !iso.is_finite() {
-            return Err(bad(anyhow!("--iso must be a finite number, found {iso}")));
-        }
-        mesh_volume(vol, iso, a, &opts, &mut timings)?
+    let mut meshes: Vec<(String, Mesh)> = if let Some(vol) = &a.volume {
+        mesh_volume(vol, a, &opts, &mut timings)?
     } else {
         let path = a
             .scene
             .as_deref()
             .ok_or_else(|| bad(anyhow!("no scene given")))?;
-        if a.close || a.iso.is_some() {
-            return Err(bad(anyhow!("--close and --iso apply to --volume only")));
+        let volume_only = a.close
+            || !a.iso.is_empty()
+            || a.smooth.is_some()
+            || a.step.is_some()
+            || a.roi.is_some()
+            || a.dims.is_some()
+            || a.dtype.is_some()
+            || a.series.is_some();
+        if volume_only {
+            return Err(bad(anyhow!(
+                "--iso, --close, --smooth, --step, --roi, --dims, --dtype and --series apply to --volume only"
+            )));
         }
         let scene = blobby::scene::load(path).map_err(bad)?;
         let field = scene.build().map_err(bad)?;
@@ -255,110 +330,244 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             );
         }
         timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
-        mesh
+        vec![("surface".to_owned(), mesh)]
     };
     if let Some(pb) = pb {
         pb.finish_and_clear();
     }
-    if mesh.triangles.is_empty() && !quiet {
-        eprintln!("warning: the surface is empty (nothing is inside at this level)");
+    let t = Instant::now();
+    for (_, mesh) in &mut meshes {
+        postprocess(mesh, a)?;
+    }
+    if a.keep_largest || a.mesh_smooth.is_some() || a.decimate.is_some() {
+        timings.insert("postprocess".into(), t.elapsed().as_secs_f64().into());
+    }
+    for (name, mesh) in &meshes {
+        if mesh.triangles.is_empty() && !quiet {
+            eprintln!("warning: {name}: the surface is empty (nothing is inside at this level)");
+        }
     }
     let t = Instant::now();
-    blobby::io::write_mesh(&a.output, &mesh).context("writing the mesh")?;
+    let written = write_outputs(&a.output, &meshes)?;
     timings.insert("write".into(), t.elapsed().as_secs_f64().into());
     timings.insert("total".into(), t0.elapsed().as_secs_f64().into());
     if a.timings {
         eprintln!("{}", serde_json::Value::Object(timings));
     }
     if !quiet {
-        eprintln!(
-            "{}: {} vertices, {} triangles",
-            a.output.display(),
-            mesh.positions.len(),
-            mesh.triangles.len()
-        );
+        for (path, (name, mesh)) in written.iter().zip(&meshes) {
+            eprintln!(
+                "{}: {name}: {} vertices, {} triangles",
+                path.display(),
+                mesh.positions.len(),
+                mesh.triangles.len()
+            );
+        }
     }
     Ok(())
 }
 
+/// Largest component, Taubin smoothing, decimation, in that order.
+fn postprocess(mesh: &mut Mesh, a: &MeshArgs) -> Result<()> {
+    if a.keep_largest {
+        *mesh = blobby::mesh::process::keep_largest_component(mesh);
+    }
+    if let Some(n) = a.mesh_smooth {
+        blobby::mesh::process::taubin_smooth(mesh, n, 0.5, -0.53);
+    }
+    if let Some(target) = a.decimate {
+        *mesh = blobby::mesh::decimate::decimate(mesh, target as usize);
+    }
+    Ok(())
+}
+
+/// Colours of the glTF meshes of successive iso levels (skin, bone, ...).
+const COLORS: [[f32; 4]; 4] = [
+    [0.93, 0.75, 0.65, 1.0],
+    [0.95, 0.93, 0.85, 1.0],
+    [0.55, 0.65, 0.85, 1.0],
+    [0.75, 0.45, 0.45, 1.0],
+];
+
+/// Writes the meshes: one glTF file with a named mesh each, or one file per mesh. Nothing
+/// is left behind if any write fails.
+fn write_outputs(out: &Path, meshes: &[(String, Mesh)]) -> Result<Vec<PathBuf>> {
+    let format = blobby::io::MeshFormat::from_path(out).map_err(bad)?;
+    if meshes.len() == 1 {
+        blobby::io::write_mesh(out, &meshes[0].1).context("writing the mesh")?;
+        return Ok(vec![out.to_owned()]);
+    }
+    if format == blobby::io::MeshFormat::Glb {
+        let parts: Vec<(&str, &Mesh, [f32; 4])> = meshes
+            .iter()
+            .enumerate()
+            .map(|(i, (n, m))| (n.as_str(), m, COLORS[i % COLORS.len()]))
+            .collect();
+        blobby::io::write_atomic(out, |w| blobby::io::write_glb_multi(w, &parts))
+            .context("writing the meshes")?;
+        return Ok(vec![out.to_owned()]);
+    }
+    let stem = out
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = out
+        .extension()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut written = Vec::new();
+    for (name, mesh) in meshes {
+        let p = out.with_file_name(format!("{stem}.{name}.{ext}"));
+        if let Err(e) = blobby::io::write_mesh(&p, mesh) {
+            for w in &written {
+                let _ = std::fs::remove_file(w);
+            }
+            return Err(anyhow::Error::new(e).context("writing the meshes"));
+        }
+        written.push(p);
+    }
+    Ok(written)
+}
+
+fn volume_read_options(
+    a_series: &Option<String>,
+    a: Option<&MeshArgs>,
+) -> Result<VolumeReadOptions> {
+    let mut o = VolumeReadOptions::default();
+    if let Some(s) = a_series {
+        o.dicom = o.dicom.with_series(s.clone());
+    }
+    if let Some(a) = a {
+        if let Some(d) = &a.dims {
+            let dims = [d[0], d[1], d[2]];
+            let mut raw = RawOptions::new(dims);
+            if let Some(t) = &a.dtype {
+                raw = raw.dtype_name(t).map_err(bad)?;
+            }
+            raw = raw.endian(match a.endian {
+                EndianArg::Little => blobby::volume::Endian::Little,
+                EndianArg::Big => blobby::volume::Endian::Big,
+            });
+            if let Some(sp) = &a.spacing {
+                if sp.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                    return Err(bad(anyhow!(
+                        "--spacing must be positive numbers, found {sp:?}"
+                    )));
+                }
+                raw = raw.spacing([sp[0], sp[1], sp[2]]);
+            }
+            if let Some(or) = &a.origin {
+                if or.iter().any(|v| !v.is_finite()) {
+                    return Err(bad(anyhow!(
+                        "--origin must be finite numbers, found {or:?}"
+                    )));
+                }
+                raw = raw.origin([or[0], or[1], or[2]]);
+            }
+            o.raw = Some(raw.header_bytes(a.header_bytes));
+        } else if a.dtype.is_some() {
+            return Err(bad(anyhow!(
+                "--dtype describes a raw volume: give --dims too"
+            )));
+        }
+    }
+    Ok(o)
+}
+
 fn mesh_volume(
     path: &Path,
-    iso: f64,
     a: &MeshArgs,
     opts: &ExtractOptions,
     timings: &mut serde_json::Map<String, serde_json::Value>,
-) -> Result<Mesh> {
+) -> Result<Vec<(String, Mesh)>> {
     if a.resolution.is_some() || a.cell_size.is_some() {
         return Err(bad(anyhow!(
-            "--resolution and --cell-size apply to scenes; a volume is meshed at its own sampling"
+            "--resolution and --cell-size apply to scenes; a volume is meshed at its own sampling (see --step)"
         )));
     }
+    if let Some(i) = a.iso.iter().find(|v| !v.is_finite()) {
+        return Err(bad(anyhow!("--iso must be a finite number, found {i}")));
+    }
+    for (flag, v, n) in [
+        ("--roi", a.roi.as_ref().map(|v| v.len()), 6),
+        ("--dims", a.dims.as_ref().map(|v| v.len()), 3),
+        ("--spacing", a.spacing.as_ref().map(|v| v.len()), 3),
+        ("--origin", a.origin.as_ref().map(|v| v.len()), 3),
+    ] {
+        if let Some(len) = v {
+            if len != n {
+                return Err(bad(anyhow!(
+                    "{flag} takes {n} comma-separated numbers, found {len}"
+                )));
+            }
+        }
+    }
     let t = Instant::now();
-    let vol = read_volume(path)?;
+    let ro = volume_read_options(&a.series, Some(a))?;
+    let file = blobby::io::read_volume(path, &ro).map_err(bad)?;
+    let mut vol = file.volume;
+    if a.dims.is_none() {
+        // --spacing and --origin give a frame to formats without one (.npy), or replace it.
+        if let Some(sp) = &a.spacing {
+            if sp.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(bad(anyhow!(
+                    "--spacing must be positive numbers, found {sp:?}"
+                )));
+            }
+            vol = vol.with_spacing([sp[0], sp[1], sp[2]]);
+        }
+        if let Some(o) = &a.origin {
+            if o.iter().any(|v| !v.is_finite()) {
+                return Err(bad(anyhow!("--origin must be finite numbers, found {o:?}")));
+            }
+            vol = vol.with_origin([o[0], o[1], o[2]]);
+        }
+    }
     timings.insert("read".into(), t.elapsed().as_secs_f64().into());
+    let t = Instant::now();
+    let ctx = || path.display().to_string();
+    if let Some(r) = &a.roi {
+        vol = blobby::filter::crop(&vol, [r[0], r[1], r[2]], [r[3], r[4], r[5]])
+            .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
+    }
+    if let Some(step) = a.step {
+        vol = blobby::filter::downsample(&vol, step as usize)
+            .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
+    }
+    if let Some(sigma) = a.smooth {
+        if !(sigma.is_finite() && sigma >= 0.0) {
+            return Err(bad(anyhow!(
+                "--smooth must be a non-negative number, found {sigma}"
+            )));
+        }
+        vol = blobby::filter::gaussian_smooth(&vol, sigma)
+            .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
+    }
+    if a.roi.is_some() || a.step.is_some() || a.smooth.is_some() {
+        timings.insert("filter".into(), t.elapsed().as_secs_f64().into());
+    }
     let t = Instant::now();
     let vo = VolumeOptions {
         extract: opts.clone(),
         close: a.close,
-        ..Default::default()
+        inside: match a.inside {
+            InsideArg::Above => Inside::Above,
+            InsideArg::Below => Inside::Below,
+        },
     };
-    let mesh = extract_volume(&vol, iso, &vo).map_err(|e| {
-        let input = !matches!(
-            e,
-            ExtractError::Cancelled | ExtractError::TooManyVertices(_)
-        );
-        let e = anyhow::Error::new(e).context(path.display().to_string());
-        if input { bad(e) } else { e }
-    })?;
-    timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
-    Ok(mesh)
-}
-
-fn read_volume(path: &Path) -> Result<blobby::volume::Volume> {
-    let ext = path
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
-    match ext.as_str() {
-        "nrrd" | "nhdr" => blobby::io::nrrd::read_nrrd(path).map_err(bad),
-        _ => bail!(BadInput),
+    let mut out = Vec::new();
+    for &iso in &a.iso {
+        let mesh = extract_volume(&vol, iso, &vo).map_err(|e| extract_error(e).context(ctx()))?;
+        out.push((format!("iso-{iso}"), mesh));
     }
-    .map_err(|e| {
-        if e.is::<BadInput>() && e.chain().count() == 1 {
-            bad(anyhow!(
-                "{}: unknown volume format (expected .nrrd or .nhdr)",
-                path.display()
-            ))
-        } else {
-            e
-        }
-    })
+    timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
+    Ok(out)
 }
 
 fn info_command(a: &InfoArgs) -> Result<()> {
-    let ext = a
-        .file
-        .extension()
-        .and_then(|e| e.to_str())
-        .map(|e| e.to_ascii_lowercase())
-        .unwrap_or_default();
-    if ext == "nrrd" || ext == "nhdr" {
-        let vol = read_volume(&a.file)?;
-        let (lo, hi) = vol.value_range();
-        let sp = vol.spacing();
-        if a.json {
-            let v = serde_json::json!({
-                "dims": vol.dims, "scalar_type": vol.scalar_type_name(),
-                "spacing": sp, "origin": vol.origin, "axes": vol.axes, "min": lo, "max": hi,
-            });
-            println!("{v}");
-        } else {
-            println!("volume: {:?} {}", vol.dims, vol.scalar_type_name());
-            println!("spacing: {sp:?}, origin: {:?}", vol.origin);
-            println!("values: {lo} .. {hi}");
-        }
-        return Ok(());
+    let is_mesh = blobby::io::MeshFormat::from_path(&a.file).is_ok() && !a.file.is_dir();
+    if !is_mesh {
+        return volume_info(a);
     }
     let mesh = blobby::io::read_mesh(&a.file).map_err(bad)?;
     let report = blobby::mesh::validate(&mesh);
@@ -366,6 +575,94 @@ fn info_command(a: &InfoArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
         println!("{report}");
+    }
+    Ok(())
+}
+
+fn volume_info(a: &InfoArgs) -> Result<()> {
+    let ro = volume_read_options(&a.series, None)?;
+    let file = blobby::io::read_volume(&a.file, &ro).map_err(bad)?;
+    let vol = &file.volume;
+    let h = blobby::stats::Histogram::of(vol, 256);
+    let otsu = h.otsu();
+    let otsu2 = blobby::stats::Histogram::of(vol, 128).multi_otsu(2);
+    let pct: Vec<(f64, f64)> = [0.01, 0.05, 0.25, 0.5, 0.75, 0.95, 0.99]
+        .iter()
+        .map(|&q| (q, h.percentile(q)))
+        .collect();
+    let sp = vol.spacing();
+    let size: Vec<f64> = (0..3)
+        .map(|i| sp[i] * (vol.dims[i].max(1) - 1) as f64)
+        .collect();
+    if a.json {
+        let v = serde_json::json!({
+            "format": file.format.name(),
+            "description": file.description,
+            "dims": vol.dims,
+            "scalar_type": vol.scalar_type_name(),
+            "spacing": sp,
+            "origin": vol.origin,
+            "axes": vol.axes,
+            "rescale": vol.rescale,
+            "extent": size,
+            "min": h.min,
+            "max": h.max,
+            "non_finite": h.non_finite,
+            "percentiles": pct.iter().map(|(q, v)| serde_json::json!({"q": q, "value": v})).collect::<Vec<_>>(),
+            "otsu": otsu,
+            "otsu_two_levels": otsu2,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    println!("{}: {}", a.file.display(), file.format.name());
+    if let Some(d) = &file.description {
+        println!("series: {d}");
+    }
+    println!(
+        "dims: {} x {} x {} {} (rescale slope {}, intercept {})",
+        vol.dims[0],
+        vol.dims[1],
+        vol.dims[2],
+        vol.scalar_type_name(),
+        vol.rescale[0],
+        vol.rescale[1]
+    );
+    println!("spacing: {:?}, extent: {:?}", sp, size);
+    println!("origin: {:?}", vol.origin);
+    println!("axes: {:?}", vol.axes);
+    println!(
+        "values: {} .. {}{}",
+        h.min,
+        h.max,
+        if h.non_finite > 0 {
+            format!(" ({} non-finite)", h.non_finite)
+        } else {
+            String::new()
+        }
+    );
+    let p: Vec<String> = pct
+        .iter()
+        .map(|(q, v)| format!("{}%: {v:.1}", q * 100.0))
+        .collect();
+    println!("percentiles: {}", p.join(", "));
+    // A coarse text histogram.
+    let bins = 16;
+    let coarse = blobby::stats::Histogram::of(vol, bins);
+    let peak = coarse.counts.iter().copied().max().unwrap_or(1).max(1);
+    for (b, &c) in coarse.counts.iter().enumerate() {
+        let bar = "#".repeat(((c as f64 / peak as f64).sqrt() * 40.0).round() as usize);
+        println!("  {:>10.1} {:>12} {bar}", coarse.bin_center(b), c);
+    }
+    match otsu {
+        Some(t) => println!("suggested iso level (Otsu): {t:.1}"),
+        None => println!("suggested iso level: none (constant volume)"),
+    }
+    if let Some(t) = otsu2 {
+        println!(
+            "suggested iso levels, two surfaces (multi-Otsu): {:.1} and {:.1}",
+            t[0], t[1]
+        );
     }
     Ok(())
 }

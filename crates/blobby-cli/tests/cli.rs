@@ -333,3 +333,226 @@ fn surfaces_reaching_the_grid_edge_mesh_with_a_warning() {
     let rep = blobby::mesh::validate(&blobby::io::read_mesh(&out).unwrap());
     assert!(rep.is_closed_manifold(), "{rep}");
 }
+
+#[test]
+fn skin_and_bone_from_one_scan() {
+    let d = tmpdir("skin-bone");
+    let vol = blobby::phantom::head_phantom([48, 56, 44], [0.9, 0.8, 1.1]);
+    let p = d.join("head.nrrd");
+    blobby::io::nrrd::write_nrrd(&p, &vol).unwrap();
+    let ps = p.to_str().unwrap();
+    // Two iso levels into one glTF file with two named meshes.
+    let glb = d.join("head.glb");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        ps,
+        "--iso",
+        "-500",
+        "--iso",
+        "300",
+        "-o",
+        glb.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let bytes = std::fs::read(&glb).unwrap();
+    let text = String::from_utf8_lossy(&bytes);
+    assert!(
+        text.contains("iso--500") && text.contains("iso-300"),
+        "mesh names in the glTF JSON"
+    );
+    // ... and into one PLY per level, each closed.
+    let ply = d.join("head.ply");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        ps,
+        "--iso",
+        "-500",
+        "--iso",
+        "300",
+        "-o",
+        ply.to_str().unwrap(),
+        "--close",
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let skin = blobby::io::read_mesh(&d.join("head.iso--500.ply")).unwrap();
+    let bone = blobby::io::read_mesh(&d.join("head.iso-300.ply")).unwrap();
+    let (rs, rb) = (blobby::mesh::validate(&skin), blobby::mesh::validate(&bone));
+    assert!(
+        rs.is_closed_manifold() && rb.is_closed_manifold(),
+        "{rs}\n{rb}"
+    );
+    assert_eq!(rs.component_count(), 1, "{rs}");
+    assert!(rb.volume < rs.volume);
+    // Post-processing keeps the mesh closed.
+    let out = d.join("bone.ply");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        ps,
+        "--iso",
+        "300",
+        "-o",
+        out.to_str().unwrap(),
+        "--smooth",
+        "0.8",
+        "--step",
+        "1",
+        "--roi",
+        "2,2,2,46,54,42",
+        "--keep-largest",
+        "--mesh-smooth",
+        "5",
+        "--decimate",
+        "3000",
+        "--close",
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let m = blobby::io::read_mesh(&out).unwrap();
+    let rep = blobby::mesh::validate(&m);
+    assert!(rep.is_closed_manifold(), "{rep}");
+    assert!(m.triangles.len() <= 3300, "{}", m.triangles.len());
+    // info on the volume suggests levels.
+    let r = blobby(&["info", ps, "--json"]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(v["dims"], serde_json::json!([48, 56, 44]));
+    assert_eq!(v["scalar_type"], "int16");
+    let t = v["otsu_two_levels"].as_array().unwrap();
+    assert!(
+        t[0].as_f64().unwrap() > -1000.0 && t[0].as_f64().unwrap() < 40.0,
+        "{v}"
+    );
+    let r = blobby(&["info", ps]);
+    assert!(String::from_utf8_lossy(&r.stdout).contains("Otsu"));
+}
+
+#[test]
+fn bad_scans_exit_2_with_the_file_named() {
+    use blobby::io::dicom::TransferSyntax;
+    use blobby::io::nrrd::{Encoding, NrrdWriteOptions};
+    let d = tmpdir("bad-scans");
+    let vol = blobby::phantom::head_phantom([12, 14, 10], [1.0, 1.0, 1.0]);
+    let iso = ["--iso", "0"];
+    let run = |p: &Path, needles: &[&str]| {
+        let mut args = vec!["mesh", "--volume", p.to_str().unwrap()];
+        args.extend(iso);
+        expect_bad_input(&d, &args, needles);
+    };
+    // Truncated NIfTI, wrong vox_offset, empty file.
+    let nii = d.join("trunc.nii");
+    blobby::io::nifti::write_nifti(&nii, &vol).unwrap();
+    let mut b = std::fs::read(&nii).unwrap();
+    let full = b.clone();
+    b.truncate(b.len() - 100);
+    std::fs::write(&nii, &b).unwrap();
+    run(&nii, &["trunc.nii"]);
+    let mut b = full.clone();
+    b[108..112].copy_from_slice(&100_000f32.to_le_bytes());
+    let off = d.join("offset.nii");
+    std::fs::write(&off, &b).unwrap();
+    run(&off, &["offset.nii", "vox_offset"]);
+    let empty = d.join("empty.nii");
+    std::fs::write(&empty, b"").unwrap();
+    run(&empty, &["empty.nii"]);
+    // Corrupt gzip stream.
+    let gz = d.join("corrupt.nii.gz");
+    blobby::io::nifti::write_nifti(&gz, &vol).unwrap();
+    let mut b = std::fs::read(&gz).unwrap();
+    let mid = b.len() / 2;
+    for x in &mut b[mid..mid + 16] {
+        *x ^= 0x5a;
+    }
+    std::fs::write(&gz, &b).unwrap();
+    run(&gz, &["corrupt.nii.gz"]);
+    // A gzip bomb: a large compressed volume whose header declares 2x2x2.
+    let zeros = blobby::volume::Volume::new([128, 128, 128], vec![0u8; 128 * 128 * 128]).unwrap();
+    let bomb = d.join("bomb.nrrd");
+    blobby::io::nrrd::write_nrrd_with(
+        &bomb,
+        &zeros,
+        &NrrdWriteOptions::new().encoding(Encoding::Gzip),
+    )
+    .unwrap();
+    let text = std::fs::read(&bomb).unwrap();
+    let s = String::from_utf8_lossy(&text).into_owned();
+    let at = s.find("sizes: 128 128 128").unwrap();
+    let mut b = text.clone();
+    b.splice(at..at + 18, b"sizes: 2 2 2".iter().copied());
+    std::fs::write(&bomb, &b).unwrap();
+    run(&bomb, &["bomb.nrrd", "larger than"]);
+    // Absurd declared sizes; a non-UTF-8 header.
+    let absurd = write(&d, "absurd.nrrd", b"NRRD0004\ntype: short\ndimension: 3\nsizes: 100000 100000 100000\nendian: little\nencoding: raw\n\n\0\0");
+    run(Path::new(&absurd), &["absurd.nrrd"]);
+    let latin = write(
+        &d,
+        "latin1.nrrd",
+        b"NRRD0004\n# caf\xe9\ntype: uchar\ndimension: 3\nsizes: 2 2 2\nencoding: raw\n\n12345678",
+    );
+    run(Path::new(&latin), &["latin1.nrrd", "UTF-8"]);
+    // Infinite voxels.
+    let mut v = vec![0f32; 64];
+    v[9] = f32::INFINITY;
+    let inf = d.join("inf.npy");
+    blobby::io::npy::write_npy(&inf, &blobby::volume::Volume::new([4, 4, 4], v).unwrap()).unwrap();
+    run(&inf, &["inf.npy"]);
+    // DICOM: two series in one directory; a missing slice.
+    let dir = d.join("mixed");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::create_dir_all(dir.join("a")).unwrap();
+    blobby::io::dicom::write_dicom_series(
+        &dir.join("a"),
+        &vol,
+        "1.2.3.4.1",
+        "first",
+        TransferSyntax::ExplicitVrLittleEndian,
+    )
+    .unwrap();
+    std::fs::create_dir_all(dir.join("b")).unwrap();
+    blobby::io::dicom::write_dicom_series(
+        &dir.join("b"),
+        &vol,
+        "1.2.3.4.2",
+        "second",
+        TransferSyntax::ImplicitVrLittleEndian,
+    )
+    .unwrap();
+    for sub in ["a", "b"] {
+        for e in std::fs::read_dir(dir.join(sub)).unwrap().flatten() {
+            std::fs::rename(
+                e.path(),
+                dir.join(format!("{sub}-{}", e.file_name().to_string_lossy())),
+            )
+            .unwrap();
+        }
+        std::fs::remove_dir(dir.join(sub)).unwrap();
+    }
+    run(&dir, &["mixed", "1.2.3.4.1", "1.2.3.4.2"]);
+    let gap = d.join("gap");
+    std::fs::create_dir_all(&gap).unwrap();
+    let files = blobby::io::dicom::write_dicom_series(
+        &gap,
+        &vol,
+        "1.2.3.4.3",
+        "gap",
+        TransferSyntax::ExplicitVrLittleEndian,
+    )
+    .unwrap();
+    std::fs::remove_file(&files[4]).unwrap();
+    run(&gap, &["gap", "missing"]);
+    // Selecting one of the two series works.
+    let out = d.join("ok.ply");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        dir.to_str().unwrap(),
+        "--iso",
+        "300",
+        "--series",
+        "2",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+}

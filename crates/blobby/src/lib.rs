@@ -30,9 +30,10 @@ pub mod filter;
 pub mod grid;
 pub mod io;
 pub mod mesh;
+pub mod phantom;
 pub mod sample;
-pub mod stats;
 pub mod scene;
+pub mod stats;
 pub mod volume;
 
 pub use glam;

@@ -10,8 +10,15 @@
 //! Geometry: `axes[a]` is the world-space step of index axis `a`, so the world position of
 //! voxel `(i, j, k)` is `origin + i * axes[0] + j * axes[1] + k * axes[2]`. The axes may be
 //! sheared, rotated or mirrored; [`Volume::determinant`] is negative for a mirrored frame.
+//!
+//! Values: `rescale = [slope, intercept]` maps a stored value `s` to the value
+//! `s * slope + intercept` (like DICOM's rescale or NIfTI's `scl_slope`/`scl_inter`). Every
+//! value accessor ([`Volume::get`], [`Volume::try_get`], [`Volume::get_f32`],
+//! [`Volume::copy_brick_f32`], [`Volume::brick_min_max`], [`Volume::value_range`],
+//! [`Volume::check_finite`]) returns rescaled values; [`Volume::data`] keeps the stored ones.
 
 use std::fmt;
+use std::str::FromStr;
 
 use thiserror::Error;
 
@@ -91,6 +98,66 @@ impl ScalarType {
 impl fmt::Display for ScalarType {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
+    }
+}
+
+/// A string that names no [`ScalarType`] (see [`ScalarType::from_str`]).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("unknown scalar type '{name}' (expected u8, i8, u16, i16, u32, i32, u64, i64, f32 or f64)")]
+pub struct ParseScalarTypeError {
+    /// The text that was given.
+    pub name: String,
+}
+
+impl FromStr for ScalarType {
+    type Err = ParseScalarTypeError;
+
+    /// Parses a type name, case-insensitively: the short Rust names (`u8`, `i16`, `f32`,
+    /// ...), the [`ScalarType::name`]s (`uint8`, `int16`, `float32`, ...), and the C names
+    /// `uchar`, `char`/`schar`, `ushort`, `short`, `uint`, `int`, `float`, `double`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let t = s.trim().to_ascii_lowercase();
+        Ok(match t.as_str() {
+            "u8" | "uint8" | "uchar" => ScalarType::U8,
+            "i8" | "int8" | "char" | "schar" => ScalarType::I8,
+            "u16" | "uint16" | "ushort" => ScalarType::U16,
+            "i16" | "int16" | "short" => ScalarType::I16,
+            "u32" | "uint32" | "uint" => ScalarType::U32,
+            "i32" | "int32" | "int" => ScalarType::I32,
+            "u64" | "uint64" => ScalarType::U64,
+            "i64" | "int64" => ScalarType::I64,
+            "f32" | "float32" | "float" => ScalarType::F32,
+            "f64" | "float64" | "double" => ScalarType::F64,
+            _ => {
+                return Err(ParseScalarTypeError {
+                    name: s.to_string(),
+                });
+            }
+        })
+    }
+}
+
+/// Byte order of multi-byte binary values in a file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum Endian {
+    /// Least significant byte first (the default).
+    #[default]
+    Little,
+    /// Most significant byte first.
+    Big,
+}
+
+impl Endian {
+    /// The byte order of the machine running this code.
+    pub const NATIVE: Endian = if cfg!(target_endian = "big") {
+        Endian::Big
+    } else {
+        Endian::Little
+    };
+
+    /// Whether this is [`Endian::Big`].
+    pub fn is_big(self) -> bool {
+        self == Endian::Big
     }
 }
 
@@ -300,6 +367,9 @@ pub struct Volume {
     pub origin: [f64; 3],
     /// `axes[a]` is the world-space step of index axis `a`.
     pub axes: [[f64; 3]; 3],
+    /// Linear map `[slope, intercept]` applied to every stored value when it is read:
+    /// `value = stored * slope + intercept`. `[1, 0]` (the default) leaves values unchanged.
+    pub rescale: [f64; 2],
 }
 
 impl fmt::Debug for Volume {
@@ -309,12 +379,16 @@ impl fmt::Debug for Volume {
             .field("data", &self.data)
             .field("origin", &self.origin)
             .field("axes", &self.axes)
+            .field("rescale", &self.rescale)
             .finish()
     }
 }
 
 /// Identity axes (unit spacing, no rotation).
 const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+/// The identity rescale `[slope 1, intercept 0]`.
+const NO_RESCALE: [f64; 2] = [1.0, 0.0];
 
 impl Volume {
     /// A volume with unit spacing and origin 0.
@@ -336,6 +410,7 @@ impl Volume {
             data,
             origin: [0.0; 3],
             axes: IDENTITY,
+            rescale: NO_RESCALE,
         })
     }
 
@@ -359,6 +434,38 @@ impl Volume {
     pub fn with_axes(mut self, axes: [[f64; 3]; 3]) -> Self {
         self.axes = axes;
         self
+    }
+
+    /// Sets the linear rescale applied to stored values when they are read:
+    /// `value = stored * slope + intercept` (the stored data keeps its type).
+    pub fn with_rescale(mut self, slope: f64, intercept: f64) -> Self {
+        self.rescale = [slope, intercept];
+        self
+    }
+
+    /// Whether [`Volume::rescale`] is the identity `[1, 0]` (values are the stored ones).
+    pub fn is_rescaled(&self) -> bool {
+        self.rescale != NO_RESCALE
+    }
+
+    /// Applies [`Volume::rescale`] to a stored value.
+    #[inline]
+    pub fn rescale_value(&self, stored: f64) -> f64 {
+        if self.is_rescaled() {
+            stored * self.rescale[0] + self.rescale[1]
+        } else {
+            stored
+        }
+    }
+
+    /// Applies [`Volume::rescale`] to a stored `(min, max)` pair, keeping `min <= max` for a
+    /// negative slope.
+    fn rescale_range(&self, (lo, hi): (f64, f64)) -> (f64, f64) {
+        if !self.is_rescaled() {
+            return (lo, hi);
+        }
+        let (a, b) = (self.rescale_value(lo), self.rescale_value(hi));
+        if a <= b { (a, b) } else { (b, a) }
     }
 
     /// Checks that the data length matches the dimensions (the fields are public, so they can
@@ -427,12 +534,13 @@ impl Volume {
             .checked_add(i)
     }
 
-    /// Value of voxel `(i, j, k)` as `f64`, or `None` outside the volume.
+    /// Value of voxel `(i, j, k)` as `f64` (rescaled), or `None` outside the volume.
     pub fn try_get(&self, i: usize, j: usize, k: usize) -> Option<f64> {
-        self.data.get_f64(self.linear_index(i, j, k)?)
+        let stored = self.data.get_f64(self.linear_index(i, j, k)?)?;
+        Some(self.rescale_value(stored))
     }
 
-    /// Value of voxel `(i, j, k)` as `f64`.
+    /// Value of voxel `(i, j, k)` as `f64` (rescaled).
     ///
     /// # Panics
     ///
@@ -447,12 +555,17 @@ impl Volume {
         }
     }
 
-    /// Value of voxel `(i, j, k)` as `f32`, or `None` outside the volume.
+    /// Value of voxel `(i, j, k)` as `f32` (rescaled), or `None` outside the volume.
     pub fn try_get_f32(&self, i: usize, j: usize, k: usize) -> Option<f32> {
-        self.data.get_f32(self.linear_index(i, j, k)?)
+        let index = self.linear_index(i, j, k)?;
+        if self.is_rescaled() {
+            Some(self.rescale_value(self.data.get_f64(index)?) as f32)
+        } else {
+            self.data.get_f32(index)
+        }
     }
 
-    /// Value of voxel `(i, j, k)` as `f32`.
+    /// Value of voxel `(i, j, k)` as `f32` (rescaled).
     ///
     /// # Panics
     ///
@@ -468,26 +581,34 @@ impl Volume {
         }
     }
 
-    /// Smallest and largest value over all voxels, as `f64`.
+    /// Smallest and largest (rescaled) value over all voxels, as `f64`.
     ///
     /// NaN voxels cannot be ordered and take no part in the comparison (use
     /// [`Volume::check_finite`] to detect them); infinities do. If there is no non-NaN voxel
     /// the result is `(NaN, NaN)`.
     pub fn value_range(&self) -> (f64, f64) {
         let r = with_data!(&self.data, v => Voxel::row_min_max(v));
-        r.unwrap_or((f64::NAN, f64::NAN))
+        r.map_or((f64::NAN, f64::NAN), |r| self.rescale_range(r))
     }
 
-    /// `Ok` if every voxel is finite, else the `(i, j, k)` and value of the first non-finite
-    /// voxel in memory order. Integer volumes are always finite.
+    /// `Ok` if every (rescaled) voxel value is finite, else the `(i, j, k)` and value of the
+    /// first non-finite voxel in memory order. Integer volumes without a rescale are always
+    /// finite.
     pub fn check_finite(&self) -> Result<(), VolumeError> {
-        let found = match &self.data {
-            VolumeData::F32(v) => v
-                .iter()
-                .position(|x| !x.is_finite())
-                .map(|p| (p, f64::from(v[p]))),
-            VolumeData::F64(v) => v.iter().position(|x| !x.is_finite()).map(|p| (p, v[p])),
-            _ => None,
+        let found = if self.is_rescaled() {
+            with_data!(&self.data, v => v.iter().enumerate().find_map(|(p, &x)| {
+                let value = self.rescale_value(Voxel::to_f64(x));
+                (!value.is_finite()).then_some((p, value))
+            }))
+        } else {
+            match &self.data {
+                VolumeData::F32(v) => v
+                    .iter()
+                    .position(|x| !x.is_finite())
+                    .map(|p| (p, f64::from(v[p]))),
+                VolumeData::F64(v) => v.iter().position(|x| !x.is_finite()).map(|p| (p, v[p])),
+                _ => None,
+            }
         };
         match found {
             None => Ok(()),
@@ -553,7 +674,7 @@ impl Volume {
     }
 
     /// Copies the brick of `size` voxels starting at voxel `start` into `out`, converting to
-    /// `f32`. `out` is laid out x fastest: `x + size[0] * (y + size[1] * z)`.
+    /// `f32` (rescaled values). `out` is laid out x fastest: `x + size[0] * (y + size[1] * z)`.
     ///
     /// Fails if the brick is not inside the volume or `out.len()` is not the brick's voxel
     /// count. A brick with a zero size copies nothing.
@@ -574,18 +695,26 @@ impl Volume {
             return Ok(());
         }
         // One match per brick; the x-row loop inside is monomorphised per scalar type.
+        let rescaled = self.is_rescaled();
+        let [slope, intercept] = self.rescale;
         with_data!(&self.data, v => {
             let rows = brick_rows(v, self.dims, start, size);
             for (dst, src) in out.chunks_exact_mut(size[0]).zip(rows) {
-                for (d, &s) in dst.iter_mut().zip(src) {
-                    *d = Voxel::to_f32(s);
+                if rescaled {
+                    for (d, &s) in dst.iter_mut().zip(src) {
+                        *d = (Voxel::to_f64(s) * slope + intercept) as f32;
+                    }
+                } else {
+                    for (d, &s) in dst.iter_mut().zip(src) {
+                        *d = Voxel::to_f32(s);
+                    }
                 }
             }
         });
         Ok(())
     }
 
-    /// Smallest and largest value over a brick (same box as [`Volume::copy_brick_f32`]),
+    /// Smallest and largest (rescaled) value over a brick (same box as [`Volume::copy_brick_f32`]),
     /// with the NaN rules of [`Volume::value_range`]. A brick with no non-NaN voxels (or a
     /// zero size) gives `(NaN, NaN)`.
     pub fn brick_min_max(
@@ -609,7 +738,7 @@ impl Volume {
             }
             acc
         });
-        Ok(r.unwrap_or((f64::NAN, f64::NAN)))
+        Ok(r.map_or((f64::NAN, f64::NAN), |r| self.rescale_range(r)))
     }
 }
 
@@ -878,6 +1007,55 @@ mod tests {
         ));
         assert!(broken.validate().is_err());
         assert_eq!(broken.try_get(4, 4, 4), None);
+    }
+
+    #[test]
+    fn rescale_applies_to_every_accessor() {
+        let v = Volume::new([2, 2, 1], vec![-3i16, 5, 0, 2])
+            .unwrap()
+            .with_rescale(-2.0, 10.0);
+        assert!(v.is_rescaled());
+        assert_eq!(v.data, VolumeData::I16(vec![-3, 5, 0, 2]));
+        assert_eq!(v.get(0, 0, 0), 16.0);
+        assert_eq!(v.try_get(1, 0, 0), Some(0.0));
+        assert_eq!(v.get_f32(0, 1, 0), 10.0);
+        assert_eq!(v.try_get_f32(1, 1, 0), Some(6.0));
+        assert_eq!(v.value_range(), (0.0, 16.0));
+        assert_eq!(v.brick_min_max([0, 1, 0], [2, 1, 1]).unwrap(), (6.0, 10.0));
+        let mut out = [0.0f32; 4];
+        v.copy_brick_f32([0, 0, 0], [2, 2, 1], &mut out).unwrap();
+        assert_eq!(out, [16.0, 0.0, 10.0, 6.0]);
+        v.check_finite().unwrap();
+        let inf = v.clone().with_rescale(f64::INFINITY, 0.0);
+        let e = inf.check_finite().unwrap_err();
+        assert!(
+            matches!(
+                e,
+                VolumeError::NonFinite {
+                    index: [0, 0, 0],
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let id = v.with_rescale(1.0, 0.0);
+        assert!(!id.is_rescaled());
+        assert_eq!(id.get(0, 0, 0), -3.0);
+        assert_eq!(
+            Volume::new([1, 1, 1], vec![1u8]).unwrap().rescale,
+            [1.0, 0.0]
+        );
+    }
+
+    #[test]
+    fn scalar_type_names_parse() {
+        for t in ScalarType::ALL {
+            assert_eq!(t.name().parse::<ScalarType>(), Ok(t));
+        }
+        assert_eq!("F32".parse::<ScalarType>(), Ok(ScalarType::F32));
+        assert_eq!(" i16 ".parse::<ScalarType>(), Ok(ScalarType::I16));
+        let e = "f16".parse::<ScalarType>().unwrap_err();
+        assert!(e.to_string().contains("'f16'"), "{e}");
     }
 
     #[test]

@@ -552,12 +552,12 @@ fn header_errors_name_the_file() {
         (
             "gzip.nrrd",
             b"NRRD0004\ntype: short\ndimension: 3\nsizes: 1 1 1\nendian: little\nencoding: gzip\n\n\x1f\x8b",
-            "encoding 'gzip' is not supported yet",
+            "truncated",
         ),
         (
             "bzip2.nrrd",
             b"NRRD0004\ntype: short\ndimension: 3\nsizes: 1 1 1\nendian: little\nencoding: bz2\n\nBZh",
-            "encoding 'bzip2' is not supported yet",
+            "bzip2",
         ),
         (
             "utf8.nrrd",

@@ -152,33 +152,31 @@ impl BrickSource for VolumeSource<'_> {
         let size = [0, 1, 2].map(|a| vhi[a].saturating_sub(vlo[a]));
         let mut inside = false;
         let mut outside = false;
+        // Per axis, the scratch coordinate of each brick node, or None outside the volume.
+        let map = |a: usize| -> [Option<usize>; BRICK_NODES] {
+            std::array::from_fn(|x| {
+                let g = (base[a] + x).min(gd[a] - 1);
+                let v = g as isize - self.pad as isize - vlo[a] as isize;
+                (v >= 0 && (v as usize) < size[a]).then_some(v as usize)
+            })
+        };
+        let (mx, my, mz) = (map(0), map(1), map(2));
         SCRATCH.with(|s| {
             let mut s = s.borrow_mut();
             let n = size[0] * size[1] * size[2];
             s.resize(n, 0.0);
             let ok = n == 0 || self.vol.copy_brick_f32(vlo, size, &mut s[..n]).is_ok();
             for z in 0..BRICK_NODES {
-                let k = (base[2] + z).min(gd[2] - 1);
                 for y in 0..BRICK_NODES {
-                    let j = (base[1] + y).min(gd[1] - 1);
                     let o = (y + BRICK_NODES * z) * BRICK_NODES;
+                    let row = match (ok, my[y], mz[z]) {
+                        (true, Some(j), Some(k)) => Some(size[0] * (j + size[1] * k)),
+                        _ => None,
+                    };
                     for x in 0..BRICK_NODES {
-                        let i = (base[0] + x).min(gd[0] - 1);
-                        let idx = [i, j, k];
-                        let mut local = [0usize; 3];
-                        let mut inside_vol = ok;
-                        for a in 0..3 {
-                            let v = idx[a] as isize - self.pad as isize - vlo[a] as isize;
-                            if v < 0 || v as usize >= size[a] {
-                                inside_vol = false;
-                            } else {
-                                local[a] = v as usize;
-                            }
-                        }
-                        let v = if inside_vol {
-                            self.rel(s[local[0] + size[0] * (local[1] + size[1] * local[2])])
-                        } else {
-                            self.pad_value
+                        let v = match (row, mx[x]) {
+                            (Some(r), Some(i)) => self.rel(s[r + i]),
+                            _ => self.pad_value,
                         };
                         out[o + x] = v;
                         inside |= v < 0.0;

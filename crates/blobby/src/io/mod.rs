@@ -11,14 +11,16 @@ mod mesh_format;
 pub mod nifti;
 pub mod npy;
 pub mod nrrd;
-pub mod raw;
-pub mod vtk;
 pub mod obj;
 pub mod ply;
+pub mod raw;
 pub mod stl;
+pub mod volume_format;
+pub mod vtk;
 
 pub use gltf::{read_glb, write_glb, write_glb_multi};
 pub use mesh_format::{MeshFormat, MeshIoError, read_mesh, write_atomic, write_mesh};
 pub use obj::{read_obj, write_obj};
 pub use ply::{read_ply, write_ply, write_ply_ascii};
 pub use stl::{read_stl, write_stl, write_stl_ascii};
+pub use volume_format::{VolumeFile, VolumeFormat, VolumeIoError, VolumeReadOptions, read_volume};

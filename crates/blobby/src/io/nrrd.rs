@@ -1,17 +1,25 @@
 //! NRRD volumes (<http://teem.sourceforge.net/nrrd/format.html>): a reader for attached
 //! (`.nrrd`) and detached (`.nhdr` + data file) headers, and a raw writer.
 //!
-//! Supported: 3D volumes of every standard scalar type, `raw` and `ascii`/`text`/`txt`
-//! encodings, both endians, `line skip`, `byte skip` (including `-1`), `spacings`,
-//! `space directions`, `space origin`. The world frame is kept exactly as the file states it
-//! (an LPS file stays LPS; the space name is recorded in [`NrrdHeader::space`]).
+//! Supported: 3D volumes of every standard scalar type, `raw`, `ascii`/`text`/`txt`,
+//! `gzip`/`gz` and `bzip2`/`bz2` encodings (attached or detached), both endians,
+//! `line skip`, `byte skip` (including `-1` for raw; for compressed data the skip applies
+//! to the decompressed bytes), `spacings`, `space directions`, `space origin`. The world
+//! frame is kept exactly as the file states it (an LPS file stays LPS; the space name is
+//! recorded in [`NrrdHeader::space`]).
 //!
-//! Not supported yet (clear [`NrrdError::Unsupported`] errors): `gzip`, `bzip2` and `hex`
-//! encodings, the `block` type, dimensions other than 3, and the multi-file `data file`
-//! forms (`LIST` and format strings).
+//! Not supported yet (clear [`NrrdError::Unsupported`] errors): the `hex` encoding, the
+//! `block` type, dimensions other than 3, and the multi-file `data file` forms (`LIST` and
+//! format strings).
 //!
 //! Before any voxel memory is allocated the reader checks the sizes (at most 2^40 voxels)
 //! and that the data file holds enough bytes, so a bogus header on a small file fails fast.
+//! Compressed data is decompressed as a stream straight into the typed voxel buffer; at
+//! most the declared size plus one byte is decompressed, so a stream that inflates beyond
+//! the declared size (a "gzip bomb") stops there with an error. A gzip header that declares
+//! more than deflate's maximal expansion (1032:1) of the compressed bytes is rejected before
+//! allocating; for bzip2 (whose expansion is not bounded usefully) the buffer grows with the
+//! data actually decompressed.
 //!
 //! ```
 //! use blobby::io::nrrd::{read_nrrd, write_nrrd};
@@ -35,6 +43,10 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
+use crate::io::raw::{
+    StreamFailure, UNKNOWN_LENGTH_CAPACITY, classify_decoder_error, deflate_can_hold, has_more,
+    read_values, skip_bytes, write_text_values, write_values,
+};
 use crate::volume::{ScalarType, Volume, VolumeData, VolumeError, det3, fmt_dims};
 
 /// Largest header accepted, in bytes.
@@ -154,14 +166,8 @@ fn at_line(line: Option<usize>) -> String {
         .unwrap_or_default()
 }
 
-/// Byte order of multi-byte raw data.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Endian {
-    /// Least significant byte first.
-    Little,
-    /// Most significant byte first.
-    Big,
-}
+/// Byte order of multi-byte raw data (shared with the other volume formats).
+pub use crate::volume::Endian;
 
 /// Data encoding named by the `encoding` field.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -171,11 +177,11 @@ pub enum Encoding {
     Raw,
     /// Whitespace-separated decimal text (`ascii`, `text`, `txt`).
     Ascii,
-    /// Hexadecimal bytes (not supported by the reader yet).
+    /// Hexadecimal bytes (not supported by the reader or writer yet).
     Hex,
-    /// Gzip-compressed raw (not supported by the reader yet).
+    /// Gzip-compressed raw.
     Gzip,
-    /// Bzip2-compressed raw (not supported by the reader yet).
+    /// Bzip2-compressed raw.
     Bzip2,
 }
 
@@ -308,13 +314,13 @@ pub fn read_nrrd(path: &Path) -> Result<Volume, NrrdError> {
     let (text, ended_by_blank) = read_header_lines(&mut reader, path)?;
     let header = parse_header_text(&text, path)?;
     match header.encoding {
-        Encoding::Raw | Encoding::Ascii => {}
+        Encoding::Raw | Encoding::Ascii | Encoding::Gzip | Encoding::Bzip2 => {}
         other => {
             return Err(NrrdError::Unsupported {
                 path: path.to_path_buf(),
                 line: Some(header.encoding_line),
                 what: format!(
-                    "encoding '{}' is not supported yet (supported: raw, ascii)",
+                    "encoding '{}' is not supported yet (supported: raw, ascii, gzip, bzip2)",
                     other.name()
                 ),
             });
@@ -350,16 +356,61 @@ pub fn read_nrrd(path: &Path) -> Result<Volume, NrrdError> {
     Ok(volume.with_axes(header.axes()).with_origin(header.origin()))
 }
 
+/// Options for the NRRD writers: data encoding and byte order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NrrdWriteOptions {
+    encoding: Encoding,
+    endian: Endian,
+}
+
+impl Default for NrrdWriteOptions {
+    fn default() -> Self {
+        NrrdWriteOptions {
+            encoding: Encoding::Raw,
+            endian: Endian::Little,
+        }
+    }
+}
+
+impl NrrdWriteOptions {
+    /// Raw little-endian data (the default).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sets the data encoding: [`Encoding::Raw`], [`Encoding::Ascii`], [`Encoding::Gzip`]
+    /// or [`Encoding::Bzip2`] ([`Encoding::Hex`] is refused by the writers).
+    pub fn encoding(mut self, encoding: Encoding) -> Self {
+        self.encoding = encoding;
+        self
+    }
+
+    /// Sets the byte order of multi-byte binary values.
+    pub fn endian(mut self, endian: Endian) -> Self {
+        self.endian = endian;
+        self
+    }
+}
+
 /// Writes a NRRD file with an attached header and raw little-endian data, the frame as
 /// `space directions` and `space origin` in `space: 3D-right-handed`.
 pub fn write_nrrd(path: &Path, vol: &Volume) -> Result<(), NrrdError> {
-    check_writable(path, vol)?;
-    let header = header_text(vol, None);
+    write_nrrd_with(path, vol, &NrrdWriteOptions::default())
+}
+
+/// Writes a NRRD file with an attached header and the data encoded as `opts` says.
+pub fn write_nrrd_with(
+    path: &Path,
+    vol: &Volume,
+    opts: &NrrdWriteOptions,
+) -> Result<(), NrrdError> {
+    check_writable(path, vol, opts)?;
+    let header = header_text(vol, None, opts);
     let file = File::create(path).map_err(|e| io_err(path, e))?;
     let mut w = BufWriter::new(file);
     w.write_all(header.as_bytes())
         .and_then(|()| w.write_all(b"\n"))
-        .and_then(|()| write_raw_data(&mut w, &vol.data))
+        .and_then(|()| write_encoded_data(&mut w, &vol.data, opts))
         .and_then(|()| w.flush())
         .map_err(|e| io_err(path, e))
 }
@@ -373,14 +424,25 @@ pub fn write_nrrd_detached(
     raw_path: &Path,
     vol: &Volume,
 ) -> Result<(), NrrdError> {
-    check_writable(nhdr_path, vol)?;
-    let name = data_file_name(nhdr_path, raw_path)?;
-    let file = File::create(raw_path).map_err(|e| io_err(raw_path, e))?;
+    write_nrrd_detached_with(nhdr_path, raw_path, vol, &NrrdWriteOptions::default())
+}
+
+/// Writes a detached header at `nhdr_path` and the data, encoded as `opts` says, at
+/// `data_path` (see [`write_nrrd_detached`]).
+pub fn write_nrrd_detached_with(
+    nhdr_path: &Path,
+    data_path: &Path,
+    vol: &Volume,
+    opts: &NrrdWriteOptions,
+) -> Result<(), NrrdError> {
+    check_writable(nhdr_path, vol, opts)?;
+    let name = data_file_name(nhdr_path, data_path)?;
+    let file = File::create(data_path).map_err(|e| io_err(data_path, e))?;
     let mut w = BufWriter::new(file);
-    write_raw_data(&mut w, &vol.data)
+    write_encoded_data(&mut w, &vol.data, opts)
         .and_then(|()| w.flush())
-        .map_err(|e| io_err(raw_path, e))?;
-    let header = header_text(vol, Some(&name));
+        .map_err(|e| io_err(data_path, e))?;
+    let header = header_text(vol, Some(&name), opts);
     std::fs::write(nhdr_path, header).map_err(|e| io_err(nhdr_path, e))
 }
 
@@ -1139,8 +1201,6 @@ trait Sample: Copy {
     const SIZE: usize;
     /// Decodes `Self::SIZE` bytes.
     fn from_bytes(b: &[u8], big: bool) -> Self;
-    /// Appends the little-endian bytes.
-    fn put_le(self, out: &mut Vec<u8>);
     fn parse_ascii(s: &str) -> Option<Self>;
     fn wrap(v: Vec<Self>) -> VolumeData;
 }
@@ -1157,9 +1217,6 @@ macro_rules! impl_sample {
                     if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }
                 }
                 #[inline]
-                fn put_le(self, out: &mut Vec<u8>) {
-                    out.extend_from_slice(&self.to_le_bytes());
-                }
                 fn parse_ascii(s: &str) -> Option<Self> {
                     s.parse::<$t>().ok()
                 }
@@ -1298,6 +1355,7 @@ fn read_data(mut r: BufReader<File>, path: &Path, h: &NrrdHeader) -> Result<Volu
                 Ok(T::wrap(v))
             })
         }
+        Encoding::Gzip | Encoding::Bzip2 => read_compressed(r, path, h, avail),
         _ => {
             let needed = h.data_bytes();
             match h.byte_skip {
@@ -1328,6 +1386,89 @@ fn read_data(mut r: BufReader<File>, path: &Path, h: &NrrdHeader) -> Result<Volu
                 }
             })
         }
+    }
+}
+
+/// Reads gzip or bzip2 data (`avail` compressed bytes left in the file): exactly the
+/// declared size, decompressing at most one byte more to check that the stream ends there.
+fn read_compressed<R: Read>(
+    r: R,
+    path: &Path,
+    h: &NrrdHeader,
+    avail: u64,
+) -> Result<VolumeData, NrrdError> {
+    let gzip = h.encoding == Encoding::Gzip;
+    let codec = if gzip { "gzip" } else { "bzip2" };
+    let skip = match h.byte_skip {
+        ByteSkip::Bytes(n) => n,
+        ByteSkip::FromEnd => 0, // rejected by the header parser
+    };
+    let data_bytes = h.data_bytes();
+    let declared = format!("{} {}", fmt_dims(h.sizes), h.scalar_type);
+    let data_err = |message: String| NrrdError::Data {
+        path: path.to_path_buf(),
+        message,
+    };
+    let needed = data_bytes.saturating_add(skip);
+    if gzip && !deflate_can_hold(needed, avail) {
+        return Err(data_err(format!(
+            "the header declares {needed} bytes ({declared}) but the file holds only {avail} \
+             bytes of gzip data, which cannot expand beyond about 1032:1"
+        )));
+    }
+    let count = usize::try_from(h.voxel_count()).map_err(|_| {
+        data_err(format!(
+            "{} voxels do not fit in memory on this platform",
+            fmt_dims(h.sizes)
+        ))
+    })?;
+    // Gzip: the declared size is bounded by the compressed size (checked above), so the
+    // whole buffer is allocated at once. Bzip2: grow with the data actually decompressed.
+    let cap = if gzip {
+        count
+    } else {
+        count.min(UNKNOWN_LENGTH_CAPACITY / h.scalar_type.size())
+    };
+    let mut dec: Box<dyn Read> = if gzip {
+        Box::new(flate2::read::GzDecoder::new(r))
+    } else {
+        Box::new(bzip2::read::BzDecoder::new(r))
+    };
+    let stream_err = |e: io::Error, found: u64| match classify_decoder_error(&e) {
+        StreamFailure::Corrupt => data_err(format!("corrupt {codec} data: {e}")),
+        StreamFailure::Truncated => NrrdError::Truncated {
+            path: path.to_path_buf(),
+            needed,
+            found,
+            unit: "decompressed bytes",
+            sizes: h.sizes,
+            scalar_type: h.scalar_type,
+        },
+        StreamFailure::Io => io_err(path, e),
+    };
+    let skipped = skip_bytes(&mut dec, skip).map_err(|e| stream_err(e, 0))?;
+    if skipped < skip {
+        return Err(stream_err(io::ErrorKind::UnexpectedEof.into(), skipped));
+    }
+    let big = h.endian == Some(Endian::Big);
+    let data = read_values(&mut dec, h.scalar_type, count, big, cap)
+        .map_err(|f| stream_err(f.error, skip + f.bytes))?;
+    match has_more(&mut dec) {
+        Ok(false) => Ok(data),
+        Ok(true) => Err(data_err(format!(
+            "decompressed data is larger than the declared {declared} ({data_bytes} bytes{})",
+            if skip > 0 {
+                format!(" after a byte skip of {skip}")
+            } else {
+                String::new()
+            }
+        ))),
+        Err(e) => match classify_decoder_error(&e) {
+            StreamFailure::Io => Err(io_err(path, e)),
+            _ => Err(data_err(format!(
+                "corrupt {codec} data after the last voxel (bad end of stream or checksum): {e}"
+            ))),
+        },
     }
 }
 
@@ -1439,13 +1580,28 @@ fn read_ascii<T: Sample, R: BufRead>(
 // Writing
 // ---------------------------------------------------------------------------------------
 
-fn check_writable(path: &Path, vol: &Volume) -> Result<(), NrrdError> {
+fn check_writable(path: &Path, vol: &Volume, opts: &NrrdWriteOptions) -> Result<(), NrrdError> {
     vol.validate()
         .and_then(|()| vol.check_geometry())
         .map_err(|source| NrrdError::Volume {
             path: path.to_path_buf(),
             source,
-        })
+        })?;
+    if vol.is_rescaled() {
+        return Err(NrrdError::Unsupported {
+            path: path.to_path_buf(),
+            line: None,
+            what: crate::io::raw::rescale_message(vol, "NRRD files"),
+        });
+    }
+    if opts.encoding == Encoding::Hex {
+        return Err(NrrdError::Unsupported {
+            path: path.to_path_buf(),
+            line: None,
+            what: "the writer does not support the hex encoding".to_string(),
+        });
+    }
+    Ok(())
 }
 
 /// `(x,y,z)` with round-trip float formatting.
@@ -1453,7 +1609,7 @@ fn fmt_vec(v: [f64; 3]) -> String {
     format!("({:?},{:?},{:?})", v[0], v[1], v[2])
 }
 
-fn header_text(vol: &Volume, data_file: Option<&str>) -> String {
+fn header_text(vol: &Volume, data_file: Option<&str>, opts: &NrrdWriteOptions) -> String {
     let t = vol.scalar_type();
     let mut h = String::new();
     h.push_str("NRRD0004\n");
@@ -1471,10 +1627,15 @@ fn header_text(vol: &Volume, data_file: Option<&str>) -> String {
         fmt_vec(vol.axes[2])
     ));
     h.push_str("kinds: domain domain domain\n");
-    if t.size() > 1 {
-        h.push_str("endian: little\n");
+    if t.size() > 1 && opts.encoding != Encoding::Ascii {
+        let e = if opts.endian.is_big() {
+            "big"
+        } else {
+            "little"
+        };
+        h.push_str(&format!("endian: {e}\n"));
     }
-    h.push_str("encoding: raw\n");
+    h.push_str(&format!("encoding: {}\n", opts.encoding.name()));
     h.push_str(&format!("space origin: {}\n", fmt_vec(vol.origin)));
     if let Some(name) = data_file {
         h.push_str(&format!("data file: {name}\n"));
@@ -1482,29 +1643,25 @@ fn header_text(vol: &Volume, data_file: Option<&str>) -> String {
     h
 }
 
-fn write_raw_data<W: Write>(w: &mut W, data: &VolumeData) -> io::Result<()> {
-    fn write_le<T: Sample, W: Write>(w: &mut W, v: &[T]) -> io::Result<()> {
-        let mut buf = Vec::with_capacity(CHUNK);
-        for chunk in v.chunks(CHUNK / T::SIZE) {
-            buf.clear();
-            for &x in chunk {
-                x.put_le(&mut buf);
-            }
-            w.write_all(&buf)?;
+fn write_encoded_data<W: Write>(
+    w: &mut W,
+    data: &VolumeData,
+    opts: &NrrdWriteOptions,
+) -> io::Result<()> {
+    let big = opts.endian.is_big();
+    match opts.encoding {
+        Encoding::Ascii => write_text_values(w, data, 16),
+        Encoding::Gzip => {
+            let mut z = flate2::write::GzEncoder::new(w, flate2::Compression::default());
+            write_values(&mut z, data, big)?;
+            z.finish().map(|_| ())
         }
-        Ok(())
-    }
-    match data {
-        VolumeData::U8(v) => w.write_all(v),
-        VolumeData::I8(v) => write_le(w, v),
-        VolumeData::U16(v) => write_le(w, v),
-        VolumeData::I16(v) => write_le(w, v),
-        VolumeData::U32(v) => write_le(w, v),
-        VolumeData::I32(v) => write_le(w, v),
-        VolumeData::U64(v) => write_le(w, v),
-        VolumeData::I64(v) => write_le(w, v),
-        VolumeData::F32(v) => write_le(w, v),
-        VolumeData::F64(v) => write_le(w, v),
+        Encoding::Bzip2 => {
+            let mut z = bzip2::write::BzEncoder::new(w, bzip2::Compression::default());
+            write_values(&mut z, data, big)?;
+            z.finish().map(|_| ())
+        }
+        Encoding::Raw | Encoding::Hex => write_values(w, data, big),
     }
 }
 
@@ -1869,7 +2026,7 @@ mod tests {
             .unwrap()
             .with_axes([[0.1, 0.0, 0.0], [0.0, 1e-9, 0.0], [0.0, 0.0, -3.0]])
             .with_origin([1.0 / 3.0, -2.0, 1e300]);
-        let h = parse_header(&header_text(&vol, Some("x.raw"))).unwrap();
+        let h = parse_header(&header_text(&vol, Some("x.raw"), &NrrdWriteOptions::new())).unwrap();
         assert_eq!(h.scalar_type, ScalarType::F64);
         assert_eq!(h.axes(), vol.axes);
         assert_eq!(h.origin(), vol.origin);

@@ -1,0 +1,20 @@
+//! Writes the head phantom (`blobby::phantom::head_phantom`) as a NRRD file, for benchmarks
+//! and trials: `cargo run --release -p blobby --example phantom -- OUT.nrrd NX NY NZ [SPACING]`.
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 4 {
+        eprintln!("usage: phantom OUT.nrrd NX NY NZ [SPACING_MM]");
+        std::process::exit(2);
+    }
+    let dims: Vec<usize> = args[1..4]
+        .iter()
+        .map(|a| a.parse().expect("a size"))
+        .collect();
+    let sp: f64 = args
+        .get(4)
+        .map(|s| s.parse().expect("a spacing"))
+        .unwrap_or(0.5);
+    let vol = blobby::phantom::head_phantom([dims[0], dims[1], dims[2]], [sp, sp, sp]);
+    blobby::io::nrrd::write_nrrd(std::path::Path::new(&args[0]), &vol).expect("write");
+}
