@@ -580,6 +580,36 @@ fn info_command(a: &InfoArgs) -> Result<()> {
 }
 
 fn volume_info(a: &InfoArgs) -> Result<()> {
+    if a.file.is_dir() && a.series.is_none() {
+        // A DICOM directory with several series: list them rather than pick one.
+        let series = blobby::io::dicom::list_series(&a.file).map_err(bad)?;
+        if series.len() > 1 {
+            if a.json {
+                let v: Vec<serde_json::Value> = series
+                    .iter()
+                    .enumerate()
+                    .map(|(i, s)| {
+                        serde_json::json!({"index": i + 1, "uid": s.uid, "description": s.description,
+                            "modality": s.modality, "slices": s.slices, "rows": s.rows, "columns": s.columns})
+                    })
+                    .collect();
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&serde_json::json!({"series": v}))?
+                );
+            } else {
+                println!(
+                    "{}: {} DICOM series (choose one with --series N or UID):",
+                    a.file.display(),
+                    series.len()
+                );
+                for (i, s) in series.iter().enumerate() {
+                    println!("  {}: {s}", i + 1);
+                }
+            }
+            return Ok(());
+        }
+    }
     let ro = volume_read_options(&a.series, None)?;
     let file = blobby::io::read_volume(&a.file, &ro).map_err(bad)?;
     let vol = &file.volume;

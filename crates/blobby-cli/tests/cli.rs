@@ -541,7 +541,20 @@ fn bad_scans_exit_2_with_the_file_named() {
     .unwrap();
     std::fs::remove_file(&files[4]).unwrap();
     run(&gap, &["gap", "missing"]);
-    // Selecting one of the two series works.
+    // info lists both series; selecting one of them works.
+    let r = blobby(&["info", dir.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let text = String::from_utf8_lossy(&r.stdout).into_owned();
+    assert!(
+        text.contains("2 DICOM series") && text.contains("second"),
+        "{text}"
+    );
+    let r = blobby(&["info", dir.to_str().unwrap(), "--series", "1"]);
+    assert!(
+        String::from_utf8_lossy(&r.stdout).contains("first"),
+        "{}",
+        stderr(&r)
+    );
     let out = d.join("ok.ply");
     let r = blobby(&[
         "mesh",
