@@ -190,20 +190,17 @@ pub enum VolumeData {
 /// call, so the body is monomorphised per scalar type.
 macro_rules! with_data {
     ($data:expr, $v:ident => $body:expr) => {
+        $crate::volume::with_data!(@arms $data, $v, $body;
+            U8, I8, U16, I16, U32, I32, U64, I64, F32, F64)
+    };
+    (@arms $data:expr, $v:ident, $body:expr; $($variant:ident),*) => {
         match $data {
-            VolumeData::U8($v) => $body,
-            VolumeData::I8($v) => $body,
-            VolumeData::U16($v) => $body,
-            VolumeData::I16($v) => $body,
-            VolumeData::U32($v) => $body,
-            VolumeData::I32($v) => $body,
-            VolumeData::U64($v) => $body,
-            VolumeData::I64($v) => $body,
-            VolumeData::F32($v) => $body,
-            VolumeData::F64($v) => $body,
+            $($crate::volume::VolumeData::$variant($v) => $body,)*
         }
     };
 }
+
+pub(crate) use with_data;
 
 impl VolumeData {
     /// Number of values.
@@ -777,8 +774,10 @@ trait Voxel: Copy {
     fn row_min_max(row: &[Self]) -> Option<(f64, f64)>;
 }
 
-macro_rules! impl_voxel_int {
-    ($($t:ty),*) => {
+/// Implements [`Voxel`] for each type, with `$min_max` (over the slice `$row`) as the body
+/// of `row_min_max`.
+macro_rules! impl_voxel {
+    ($($t:ty),* ; |$row:ident| $min_max:block) => {
         $(
             impl Voxel for $t {
                 #[inline]
@@ -789,54 +788,36 @@ macro_rules! impl_voxel_int {
                 fn to_f32(self) -> f32 {
                     self as f32
                 }
-                fn row_min_max(row: &[Self]) -> Option<(f64, f64)> {
-                    if row.is_empty() {
-                        return None;
-                    }
-                    let (lo, hi) = row
-                        .iter()
-                        .fold((<$t>::MAX, <$t>::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
-                    Some((lo as f64, hi as f64))
-                }
+                fn row_min_max($row: &[Self]) -> Option<(f64, f64)> $min_max
             }
         )*
     };
 }
 
-impl_voxel_int!(u8, i8, u16, i16, u32, i32, u64, i64);
+impl_voxel!(u8, i8, u16, i16, u32, i32, u64, i64; |row| {
+    if row.is_empty() {
+        return None;
+    }
+    let (lo, hi) = row
+        .iter()
+        .fold((Self::MAX, Self::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+    Some((lo.to_f64(), hi.to_f64()))
+});
 
-macro_rules! impl_voxel_float {
-    ($($t:ty),*) => {
-        $(
-            impl Voxel for $t {
-                #[inline]
-                fn to_f64(self) -> f64 {
-                    self as f64
-                }
-                #[inline]
-                fn to_f32(self) -> f32 {
-                    self as f32
-                }
-                fn row_min_max(row: &[Self]) -> Option<(f64, f64)> {
-                    // `min`/`max` return the non-NaN operand, so NaNs drop out; an all-NaN
-                    // row leaves lo > hi.
-                    let (lo, hi) = row.iter().fold(
-                        (<$t>::INFINITY, <$t>::NEG_INFINITY),
-                        |(lo, hi), &x| (lo.min(x), hi.max(x)),
-                    );
-                    if lo > hi {
-                        // Either empty / all NaN, or a single value of +inf (lo == hi then).
-                        None
-                    } else {
-                        Some((lo as f64, hi as f64))
-                    }
-                }
-            }
-        )*
-    };
-}
-
-impl_voxel_float!(f32, f64);
+impl_voxel!(f32, f64; |row| {
+    // `min`/`max` return the non-NaN operand, so NaNs drop out; an all-NaN row leaves
+    // lo > hi.
+    let (lo, hi) = row.iter().fold(
+        (Self::INFINITY, Self::NEG_INFINITY),
+        |(lo, hi), &x| (lo.min(x), hi.max(x)),
+    );
+    if lo > hi {
+        // Either empty / all NaN, or a single value of +inf (lo == hi then).
+        None
+    } else {
+        Some((lo.to_f64(), hi.to_f64()))
+    }
+});
 
 #[cfg(test)]
 mod tests {

@@ -44,8 +44,8 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 use crate::io::raw::{
-    StreamFailure, UNKNOWN_LENGTH_CAPACITY, classify_decoder_error, deflate_can_hold, has_more,
-    read_values, skip_bytes, write_text_values, write_values,
+    Sample, StreamFailure, UNKNOWN_LENGTH_CAPACITY, classify_decoder_error, deflate_can_hold,
+    has_more, read_values, shorten, skip_bytes, with_scalar, write_text_values, write_values,
 };
 use crate::volume::{ScalarType, Volume, VolumeData, VolumeError, det3, fmt_dims};
 
@@ -53,16 +53,13 @@ use crate::volume::{ScalarType, Volume, VolumeData, VolumeError, det3, fmt_dims}
 pub const MAX_HEADER_BYTES: usize = 1 << 20;
 
 /// Largest voxel count accepted (2^40).
-pub const MAX_VOXELS: u64 = 1 << 40;
+pub const MAX_VOXELS: u64 = crate::io::raw::MAX_VOXELS;
 
 /// Path used in errors from [`parse_header`], which has no file.
 const TEXT_PATH: &str = "<header text>";
 
 /// Longest ascii value token accepted.
 const MAX_TOKEN: usize = 256;
-
-/// Chunk size for raw reads and writes (a multiple of every scalar size).
-const CHUNK: usize = 1 << 16;
 
 /// Errors from reading or writing NRRD files. Every message names the file.
 #[derive(Debug, Error)]
@@ -462,18 +459,6 @@ fn header_err(path: &Path, line: usize, message: impl Into<String>) -> NrrdError
         path: path.to_path_buf(),
         line,
         message: message.into(),
-    }
-}
-
-/// At most 40 characters of `s`, for messages.
-fn shorten(s: &str) -> String {
-    const MAX: usize = 40;
-    if s.chars().count() <= MAX {
-        s.to_string()
-    } else {
-        let mut t: String = s.chars().take(MAX).collect();
-        t.push_str("...");
-        t
     }
 }
 
@@ -1196,91 +1181,6 @@ fn resolve_data_path(header_path: &Path, name: &str) -> PathBuf {
 // Data reading
 // ---------------------------------------------------------------------------------------
 
-/// Per-type raw/ascii conversions.
-trait Sample: Copy {
-    const SIZE: usize;
-    /// Decodes `Self::SIZE` bytes.
-    fn from_bytes(b: &[u8], big: bool) -> Self;
-    fn parse_ascii(s: &str) -> Option<Self>;
-    fn wrap(v: Vec<Self>) -> VolumeData;
-}
-
-macro_rules! impl_sample {
-    ($($t:ty => $variant:ident),* $(,)?) => {
-        $(
-            impl Sample for $t {
-                const SIZE: usize = std::mem::size_of::<$t>();
-                #[inline]
-                fn from_bytes(b: &[u8], big: bool) -> Self {
-                    let mut a = [0u8; std::mem::size_of::<$t>()];
-                    a.copy_from_slice(&b[..Self::SIZE]);
-                    if big { <$t>::from_be_bytes(a) } else { <$t>::from_le_bytes(a) }
-                }
-                #[inline]
-                fn parse_ascii(s: &str) -> Option<Self> {
-                    s.parse::<$t>().ok()
-                }
-                fn wrap(v: Vec<Self>) -> VolumeData {
-                    VolumeData::$variant(v)
-                }
-            }
-        )*
-    };
-}
-
-impl_sample!(
-    u8 => U8, i8 => I8, u16 => U16, i16 => I16, u32 => U32,
-    i32 => I32, u64 => U64, i64 => I64, f32 => F32, f64 => F64,
-);
-
-/// Runs `$body` with the type alias `$T` set to the Rust type of a [`ScalarType`].
-macro_rules! with_type {
-    ($ty:expr, $T:ident => $body:expr) => {
-        match $ty {
-            ScalarType::U8 => {
-                type $T = u8;
-                $body
-            }
-            ScalarType::I8 => {
-                type $T = i8;
-                $body
-            }
-            ScalarType::U16 => {
-                type $T = u16;
-                $body
-            }
-            ScalarType::I16 => {
-                type $T = i16;
-                $body
-            }
-            ScalarType::U32 => {
-                type $T = u32;
-                $body
-            }
-            ScalarType::I32 => {
-                type $T = i32;
-                $body
-            }
-            ScalarType::U64 => {
-                type $T = u64;
-                $body
-            }
-            ScalarType::I64 => {
-                type $T = i64;
-                $body
-            }
-            ScalarType::F32 => {
-                type $T = f32;
-                $body
-            }
-            ScalarType::F64 => {
-                type $T = f64;
-                $body
-            }
-        }
-    };
-}
-
 /// Skips `n` lines; returns how many were skipped (fewer at end of file).
 fn skip_lines<R: BufRead>(r: &mut R, n: u64) -> io::Result<u64> {
     for done in 0..n {
@@ -1350,7 +1250,7 @@ fn read_data(mut r: BufReader<File>, path: &Path, h: &NrrdHeader) -> Result<Volu
             let n = usize::try_from(count).map_err(|_| too_big())?;
             // Each value takes at least one byte: cap the initial allocation by file size.
             let cap = usize::try_from(avail - skip).unwrap_or(usize::MAX).min(n);
-            with_type!(h.scalar_type, T => {
+            with_scalar!(h.scalar_type, T => {
                 let v = read_ascii::<T, _>(&mut r, n, cap, path, h)?;
                 Ok(T::wrap(v))
             })
@@ -1376,13 +1276,12 @@ fn read_data(mut r: BufReader<File>, path: &Path, h: &NrrdHeader) -> Result<Volu
             }
             let n = usize::try_from(count).map_err(|_| too_big())?;
             let big = h.endian == Some(Endian::Big);
-            with_type!(h.scalar_type, T => {
-                match read_raw::<T, _>(&mut r, n, big) {
-                    Ok(v) => Ok(T::wrap(v)),
-                    Err((e, got)) if e.kind() == io::ErrorKind::UnexpectedEof => {
-                        Err(truncated(needed, got, "bytes"))
-                    }
-                    Err((e, _)) => Err(ioe(e)),
+            // The declared size was checked against the file length: allocate it at once.
+            read_values(&mut r, h.scalar_type, n, big, n).map_err(|f| {
+                if f.error.kind() == io::ErrorKind::UnexpectedEof {
+                    truncated(needed, f.bytes, "bytes")
+                } else {
+                    ioe(f.error)
                 }
             })
         }
@@ -1472,34 +1371,15 @@ fn read_compressed<R: Read>(
     }
 }
 
-/// Reads exactly `count` raw values; on error also returns how many bytes were read.
+/// Reads exactly `count` raw values (the read behind [`read_data`]); on error also returns
+/// how many bytes were read.
+#[cfg(test)]
 fn read_raw<T: Sample, R: Read>(
     r: &mut R,
     count: usize,
     big: bool,
 ) -> Result<Vec<T>, (io::Error, u64)> {
-    let mut out = Vec::with_capacity(count);
-    let mut buf = vec![0u8; CHUNK.min(count.saturating_mul(T::SIZE))];
-    let mut remaining = count;
-    while remaining > 0 {
-        let n = remaining.min(CHUNK / T::SIZE);
-        let bytes = &mut buf[..n * T::SIZE];
-        let mut got = 0;
-        while got < bytes.len() {
-            match r.read(&mut bytes[got..]) {
-                Ok(0) => {
-                    let e = io::Error::from(io::ErrorKind::UnexpectedEof);
-                    return Err((e, (out.len() * T::SIZE + got) as u64));
-                }
-                Ok(k) => got += k,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
-                Err(e) => return Err((e, (out.len() * T::SIZE + got) as u64)),
-            }
-        }
-        out.extend(bytes.chunks_exact(T::SIZE).map(|c| T::from_bytes(c, big)));
-        remaining -= n;
-    }
-    Ok(out)
+    crate::io::raw::read_vec(r, count, big, count).map_err(|f| (f.error, f.bytes))
 }
 
 /// Reads `count` whitespace- or comma-separated values.
@@ -1524,7 +1404,7 @@ fn read_ascii<T: Sample, R: BufRead>(
     let push = |out: &mut Vec<T>, tok: &mut Vec<u8>| -> Result<(), NrrdError> {
         let v = std::str::from_utf8(tok)
             .ok()
-            .and_then(T::parse_ascii)
+            .and_then(T::parse_text)
             .ok_or_else(|| bad(out.len(), tok))?;
         out.push(v);
         tok.clear();

@@ -31,7 +31,7 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::volume::{Endian, ScalarType, Volume, VolumeData, VolumeError, fmt_dims};
+use crate::volume::{Endian, ScalarType, Volume, VolumeData, VolumeError, fmt_dims, with_data};
 
 /// Largest voxel count any volume reader accepts (2^40).
 pub const MAX_VOXELS: u64 = 1 << 40;
@@ -432,50 +432,22 @@ impl_sample!(
 /// Runs `$body` with the type alias `$T` set to the Rust type of a [`ScalarType`].
 macro_rules! with_scalar {
     ($ty:expr, $T:ident => $body:expr) => {
+        $crate::io::raw::with_scalar!(@arms $ty, $T, $body;
+            U8 u8, I8 i8, U16 u16, I16 i16, U32 u32, I32 i32, U64 u64, I64 i64, F32 f32, F64 f64)
+    };
+    (@arms $ty:expr, $T:ident, $body:expr; $($variant:ident $t:ty),*) => {
         match $ty {
-            ScalarType::U8 => {
-                type $T = u8;
-                $body
-            }
-            ScalarType::I8 => {
-                type $T = i8;
-                $body
-            }
-            ScalarType::U16 => {
-                type $T = u16;
-                $body
-            }
-            ScalarType::I16 => {
-                type $T = i16;
-                $body
-            }
-            ScalarType::U32 => {
-                type $T = u32;
-                $body
-            }
-            ScalarType::I32 => {
-                type $T = i32;
-                $body
-            }
-            ScalarType::U64 => {
-                type $T = u64;
-                $body
-            }
-            ScalarType::I64 => {
-                type $T = i64;
-                $body
-            }
-            ScalarType::F32 => {
-                type $T = f32;
-                $body
-            }
-            ScalarType::F64 => {
-                type $T = f64;
-                $body
-            }
+            $(
+                $crate::volume::ScalarType::$variant => {
+                    type $T = $t;
+                    $body
+                }
+            )*
         }
     };
 }
+
+pub(crate) use with_scalar;
 
 /// Reads exactly `count` values of type `ty` from `r`, chunk by chunk, into a buffer with
 /// an initial capacity of `cap` values (it grows as data arrives, so a lying size cannot
@@ -490,7 +462,8 @@ pub(crate) fn read_values<R: Read>(
     with_scalar!(ty, T => read_vec::<T, R>(r, count, big, cap).map(T::wrap))
 }
 
-fn read_vec<T: Sample, R: Read>(
+/// Reads exactly `count` values of type `T` (see [`read_values`]).
+pub(crate) fn read_vec<T: Sample, R: Read>(
     r: &mut R,
     count: usize,
     big: bool,
@@ -591,16 +564,9 @@ pub(crate) fn write_values<W: Write + ?Sized>(
         Ok(())
     }
     match data {
+        // Bytes need no conversion.
         VolumeData::U8(v) => w.write_all(v),
-        VolumeData::I8(v) => go(w, v, big),
-        VolumeData::U16(v) => go(w, v, big),
-        VolumeData::I16(v) => go(w, v, big),
-        VolumeData::U32(v) => go(w, v, big),
-        VolumeData::I32(v) => go(w, v, big),
-        VolumeData::U64(v) => go(w, v, big),
-        VolumeData::I64(v) => go(w, v, big),
-        VolumeData::F32(v) => go(w, v, big),
-        VolumeData::F64(v) => go(w, v, big),
+        other => with_data!(other, v => go(w, v, big)),
     }
 }
 
@@ -638,18 +604,7 @@ pub(crate) fn write_text_values<W: Write>(
         }
         Ok(())
     }
-    match data {
-        VolumeData::U8(v) => go(w, v, per_line),
-        VolumeData::I8(v) => go(w, v, per_line),
-        VolumeData::U16(v) => go(w, v, per_line),
-        VolumeData::I16(v) => go(w, v, per_line),
-        VolumeData::U32(v) => go(w, v, per_line),
-        VolumeData::I32(v) => go(w, v, per_line),
-        VolumeData::U64(v) => go(w, v, per_line),
-        VolumeData::I64(v) => go(w, v, per_line),
-        VolumeData::F32(v) => go(w, v, per_line),
-        VolumeData::F64(v) => go(w, v, per_line),
-    }
+    with_data!(data, v => go(w, v, per_line))
 }
 
 /// Skips up to `n` bytes; returns how many were skipped (fewer at the end of the stream).
