@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, anyhow};
 use blobby::extract::{
     ExtractError, ExtractOptions, Inside, Method, NormalMode, VolumeOptions, extract,
-    extract_volume,
+    extract_volume_stats,
 };
 use blobby::grid::{Grid3, Resolution};
 use blobby::io::VolumeReadOptions;
@@ -55,9 +55,9 @@ pub struct MeshArgs {
     /// Iso level for --volume; repeat it for several surfaces in one pass (skin and bone).
     #[arg(long, allow_hyphen_values = true, action = clap::ArgAction::Append)]
     pub iso: Vec<f64>,
-    /// Which side of the iso level is inside (volumes).
-    #[arg(long, value_enum, default_value_t = InsideArg::Above)]
-    pub inside: InsideArg,
+    /// Which side of the iso level is inside (volumes; default: above).
+    #[arg(long, value_enum)]
+    pub inside: Option<InsideArg>,
     /// Output mesh; the format follows the extension (.ply, .stl, .obj, .glb). With several
     /// iso levels, .glb holds one named mesh per level; other formats get one file per level,
     /// named STEM.iso-LEVEL.EXT.
@@ -96,15 +96,16 @@ pub struct MeshArgs {
     /// Decimate to about this many triangles, keeping the mesh closed and manifold.
     #[arg(long, value_parser = clap::value_parser!(u64).range(4..))]
     pub decimate: Option<u64>,
-    /// Raw volumes: dimensions X,Y,Z.
+    /// Raw volumes: dimensions X,Y,Z. Giving them reads the file as raw samples, whatever
+    /// its extension.
     #[arg(long, value_delimiter = ',')]
     pub dims: Option<Vec<usize>>,
     /// Raw volumes: scalar type (u8 i8 u16 i16 u32 i32 f32 f64).
     #[arg(long)]
     pub dtype: Option<String>,
-    /// Raw volumes: byte order.
-    #[arg(long, value_enum, default_value_t = EndianArg::Little)]
-    pub endian: EndianArg,
+    /// Raw volumes: byte order (default little).
+    #[arg(long, value_enum)]
+    pub endian: Option<EndianArg>,
     /// Voxel spacing X,Y,Z: the layout of a raw volume, or a frame for a .npy (replaces the
     /// file's own spacing and directions otherwise).
     #[arg(long, value_delimiter = ',')]
@@ -113,8 +114,8 @@ pub struct MeshArgs {
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub origin: Option<Vec<f64>>,
     /// Raw volumes: bytes to skip before the data.
-    #[arg(long, default_value_t = 0)]
-    pub header_bytes: u64,
+    #[arg(long)]
+    pub header_bytes: Option<u64>,
     /// DICOM directories with several series: the Series Instance UID or 1-based index.
     #[arg(long)]
     pub series: Option<String>,
@@ -305,6 +306,11 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             .ok_or_else(|| bad(anyhow!("no scene given")))?;
         let volume_only = a.close
             || !a.iso.is_empty()
+            || a.inside.is_some()
+            || a.endian.is_some()
+            || a.header_bytes.is_some()
+            || a.spacing.is_some()
+            || a.origin.is_some()
             || a.smooth.is_some()
             || a.step.is_some()
             || a.roi.is_some()
@@ -313,7 +319,7 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             || a.series.is_some();
         if volume_only {
             return Err(bad(anyhow!(
-                "--iso, --close, --smooth, --step, --roi, --dims, --dtype and --series apply to --volume only"
+                "--iso, --inside, --close, --smooth, --step, --roi, --dims, --dtype, --endian, --header-bytes, --spacing, --origin and --series apply to --volume only"
             )));
         }
         let scene = blobby::scene::load(path).map_err(bad)?;
@@ -355,7 +361,8 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         eprintln!("{}", serde_json::Value::Object(timings));
     }
     if !quiet {
-        for (path, (name, mesh)) in written.iter().zip(&meshes) {
+        for (i, (name, mesh)) in meshes.iter().enumerate() {
+            let path = &written[i.min(written.len() - 1)];
             eprintln!(
                 "{}: {name}: {} vertices, {} triangles",
                 path.display(),
@@ -415,18 +422,31 @@ fn write_outputs(out: &Path, meshes: &[(String, Mesh)]) -> Result<Vec<PathBuf>> 
         .extension()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let mut written = Vec::new();
+    // Every file is written beside its target first, then all are renamed: a failure leaves
+    // no new file and the old ones untouched.
+    let pid = std::process::id();
+    let mut staged: Vec<(PathBuf, PathBuf)> = Vec::new();
+    let cleanup = |staged: &[(PathBuf, PathBuf)]| {
+        for (tmp, _) in staged {
+            let _ = std::fs::remove_file(tmp);
+        }
+    };
     for (name, mesh) in meshes {
-        let p = out.with_file_name(format!("{stem}.{name}.{ext}"));
-        if let Err(e) = blobby::io::write_mesh(&p, mesh) {
-            for w in &written {
-                let _ = std::fs::remove_file(w);
-            }
+        let target = out.with_file_name(format!("{stem}.{name}.{ext}"));
+        let tmp = out.with_file_name(format!(".{stem}.{name}.part-{pid}.{ext}"));
+        if let Err(e) = blobby::io::write_mesh(&tmp, mesh) {
+            cleanup(&staged);
             return Err(anyhow::Error::new(e).context("writing the meshes"));
         }
-        written.push(p);
+        staged.push((tmp, target));
     }
-    Ok(written)
+    for (i, (tmp, target)) in staged.iter().enumerate() {
+        if let Err(e) = std::fs::rename(tmp, target) {
+            cleanup(&staged[i..]);
+            return Err(anyhow::Error::new(e).context(format!("writing {}", target.display())));
+        }
+    }
+    Ok(staged.into_iter().map(|(_, t)| t).collect())
 }
 
 fn volume_read_options(
@@ -445,8 +465,8 @@ fn volume_read_options(
                 raw = raw.dtype_name(t).map_err(bad)?;
             }
             raw = raw.endian(match a.endian {
-                EndianArg::Little => blobby::volume::Endian::Little,
-                EndianArg::Big => blobby::volume::Endian::Big,
+                Some(EndianArg::Big) => blobby::volume::Endian::Big,
+                _ => blobby::volume::Endian::Little,
             });
             if let Some(sp) = &a.spacing {
                 if sp.iter().any(|v| !(v.is_finite() && *v > 0.0)) {
@@ -464,10 +484,10 @@ fn volume_read_options(
                 }
                 raw = raw.origin([or[0], or[1], or[2]]);
             }
-            o.raw = Some(raw.header_bytes(a.header_bytes));
-        } else if a.dtype.is_some() {
+            o.raw = Some(raw.header_bytes(a.header_bytes.unwrap_or(0)));
+        } else if a.dtype.is_some() || a.endian.is_some() || a.header_bytes.is_some() {
             return Err(bad(anyhow!(
-                "--dtype describes a raw volume: give --dims too"
+                "--dtype, --endian and --header-bytes describe a raw volume: give --dims too"
             )));
         }
     }
@@ -502,9 +522,30 @@ fn mesh_volume(
             }
         }
     }
+    if a.series.is_some() && !path.is_dir() {
+        return Err(bad(anyhow!(
+            "--series selects a series in a DICOM directory; {} is not a directory",
+            path.display()
+        )));
+    }
+    let mut levels = a.iso.clone();
+    levels.sort_by(f64::total_cmp);
+    if levels.windows(2).any(|w| w[0] == w[1]) {
+        return Err(bad(anyhow!("the same --iso level is given twice")));
+    }
     let t = Instant::now();
     let ro = volume_read_options(&a.series, Some(a))?;
-    let file = blobby::io::read_volume(path, &ro).map_err(bad)?;
+    let file = match &ro.raw {
+        // --dims: raw samples, whatever the extension says.
+        Some(raw) => blobby::io::raw::read_raw(path, raw)
+            .map(|volume| blobby::io::VolumeFile {
+                volume,
+                format: blobby::io::VolumeFormat::Raw,
+                description: None,
+            })
+            .map_err(bad)?,
+        None => blobby::io::read_volume(path, &ro).map_err(bad)?,
+    };
     let mut vol = file.volume;
     if a.dims.is_none() {
         // --spacing and --origin give a frame to formats without one (.npy), or replace it.
@@ -530,10 +571,6 @@ fn mesh_volume(
         vol = blobby::filter::crop(&vol, [r[0], r[1], r[2]], [r[3], r[4], r[5]])
             .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
     }
-    if let Some(step) = a.step {
-        vol = blobby::filter::downsample(&vol, step as usize)
-            .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
-    }
     if let Some(sigma) = a.smooth {
         if !(sigma.is_finite() && sigma >= 0.0) {
             return Err(bad(anyhow!(
@@ -541,6 +578,10 @@ fn mesh_volume(
             )));
         }
         vol = blobby::filter::gaussian_smooth(&vol, sigma)
+            .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
+    }
+    if let Some(step) = a.step {
+        vol = blobby::filter::downsample(&vol, step as usize)
             .map_err(|e| bad(anyhow::Error::new(e).context(ctx())))?;
     }
     if a.roi.is_some() || a.step.is_some() || a.smooth.is_some() {
@@ -551,13 +592,19 @@ fn mesh_volume(
         extract: opts.clone(),
         close: a.close,
         inside: match a.inside {
-            InsideArg::Above => Inside::Above,
-            InsideArg::Below => Inside::Below,
+            Some(InsideArg::Below) => Inside::Below,
+            _ => Inside::Above,
         },
     };
     let mut out = Vec::new();
     for &iso in &a.iso {
-        let mesh = extract_volume(&vol, iso, &vo).map_err(|e| extract_error(e).context(ctx()))?;
+        let (mesh, stats) =
+            extract_volume_stats(&vol, iso, &vo).map_err(|e| extract_error(e).context(ctx()))?;
+        if stats.boundary_crossings > 0 && !a.close {
+            eprintln!(
+                "warning: iso {iso}: the surface is cut by the volume's boundary and left open there (--close closes it)"
+            );
+        }
         out.push((format!("iso-{iso}"), mesh));
     }
     timings.insert("extract".into(), t.elapsed().as_secs_f64().into());

@@ -569,3 +569,102 @@ fn bad_scans_exit_2_with_the_file_named() {
     ]);
     assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
 }
+
+#[test]
+fn volume_flags_are_checked_not_ignored() {
+    let d = tmpdir("vol-flags");
+    let vol = blobby::phantom::head_phantom([16, 18, 14], [1.0, 1.0, 1.0]);
+    // Raw samples under any extension, read because --dims says so.
+    let bin = d.join("scan.bin");
+    blobby::io::raw::write_raw(&bin, &vol, blobby::volume::Endian::Big).unwrap();
+    let out = d.join("raw.ply");
+    let b = bin.to_str().unwrap();
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        b,
+        "--dims",
+        "16,18,14",
+        "--dtype",
+        "i16",
+        "--endian",
+        "big",
+        "--iso",
+        "300",
+        "--close",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    assert!(blobby::mesh::validate(&blobby::io::read_mesh(&out).unwrap()).is_closed_manifold());
+    let nrrd = d.join("v.nrrd");
+    blobby::io::nrrd::write_nrrd(&nrrd, &vol).unwrap();
+    let n = nrrd.to_str().unwrap();
+    expect_bad_input(
+        &d,
+        &["mesh", "--volume", n, "--iso", "300", "--iso", "3e2"],
+        &["twice"],
+    );
+    expect_bad_input(
+        &d,
+        &["mesh", "--volume", n, "--iso", "300", "--series", "2"],
+        &["directory"],
+    );
+    expect_bad_input(
+        &d,
+        &["mesh", "--volume", n, "--iso", "300", "--endian", "big"],
+        &["--dims"],
+    );
+    expect_bad_input(
+        &d,
+        &["mesh", "--volume", n, "--iso", "300", "--dims", "1,2"],
+        &["--dims"],
+    );
+    let scene = examples().join("blobs.toml");
+    expect_bad_input(
+        &d,
+        &["mesh", scene.to_str().unwrap(), "--inside", "below"],
+        &["--volume only"],
+    );
+    // Values beyond 32-bit floats are refused rather than meshed into NaN.
+    let mut v = vec![0f64; 27];
+    v[13] = 1e300;
+    let big = d.join("big.npy");
+    blobby::io::npy::write_npy(&big, &blobby::volume::Volume::new([3, 3, 3], v).unwrap()).unwrap();
+    expect_bad_input(
+        &d,
+        &["mesh", "--volume", big.to_str().unwrap(), "--iso", "0.5"],
+        &["big.npy", "32-bit"],
+    );
+    // Several levels to separate files, and no staging files left behind.
+    let out = d.join("multi.stl");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        n,
+        "--iso",
+        "-500",
+        "--iso",
+        "300",
+        "--close",
+        "-o",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("iso--500") && stderr(&r).contains("iso-300"),
+        "{}",
+        stderr(&r)
+    );
+    let names: Vec<String> = std::fs::read_dir(&d)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(
+        names.contains(&"multi.iso--500.stl".to_owned())
+            && names.contains(&"multi.iso-300.stl".to_owned()),
+        "{names:?}"
+    );
+    assert!(!names.iter().any(|n| n.contains(".part-")), "{names:?}");
+}

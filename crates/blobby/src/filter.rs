@@ -99,7 +99,10 @@ impl Kernel {
         let raw: Vec<f64> = (0..=2 * r)
             .map(|j| {
                 let o = j as f64 - r as f64;
-                (-(o * o) / (2.0 * sigma_vox * sigma_vox)).exp()
+                {
+                    let z = o / sigma_vox;
+                    (-0.5 * z * z).exp()
+                }
             })
             .collect();
         let total: f64 = raw.iter().sum();

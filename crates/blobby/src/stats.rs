@@ -22,12 +22,27 @@ impl Histogram {
     /// The histogram of `vol` with `bins` bins (at least 1).
     pub fn of(vol: &Volume, bins: usize) -> Histogram {
         let bins = bins.max(1);
-        let (min, max) = vol.value_range();
+        let [nx, ny, nz] = vol.dims;
+        let mut row = vec![0f32; nx];
+        // The range of the finite values (infinities would swallow every bin).
+        let (mut min, mut max) = (f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..nz {
+            for j in 0..ny {
+                if vol.copy_brick_f32([0, j, k], [nx, 1, 1], &mut row).is_err() {
+                    continue;
+                }
+                for &v in row.iter().filter(|v| v.is_finite()) {
+                    min = min.min(v as f64);
+                    max = max.max(v as f64);
+                }
+            }
+        }
+        if min > max {
+            (min, max) = (f64::NAN, f64::NAN);
+        }
         let mut counts = vec![0u64; bins];
         let mut non_finite = 0;
         let width = (max - min) / bins as f64;
-        let [nx, ny, nz] = vol.dims;
-        let mut row = vec![0f32; nx];
         for k in 0..nz {
             for j in 0..ny {
                 if vol.copy_brick_f32([0, j, k], [nx, 1, 1], &mut row).is_err() {

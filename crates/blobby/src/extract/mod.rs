@@ -16,7 +16,7 @@
 pub mod cell;
 mod volume;
 
-pub use volume::{Inside, VolumeOptions, extract_volume};
+pub use volume::{Inside, VolumeOptions, extract_volume, extract_volume_stats};
 
 use crate::field::Field;
 use crate::grid::{CORNERS, EDGE_AXIS, EDGES, Grid3, GridError, Resolution, human_bytes};

@@ -1,6 +1,6 @@
 //! Isosurfaces of scalar volumes, in world coordinates.
 
-use super::{ExtractError, ExtractOptions, NormalMode, extract};
+use super::{ExtractError, ExtractOptions, ExtractStats, NormalMode, extract};
 use crate::grid::Grid3;
 use crate::mesh::Mesh;
 use crate::sample::{BRICK, BRICK_NODES, BrickFill, BrickSource};
@@ -33,6 +33,16 @@ pub struct VolumeOptions {
 /// Extracts the isosurface `iso` of `vol`, placed by the volume's voxel-to-world frame
 /// (spacing, origin, directions; a mirrored frame keeps triangles outward).
 pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Mesh, ExtractError> {
+    extract_volume_stats(vol, iso, opts).map(|(m, _)| m)
+}
+
+/// [`extract_volume`] with the extraction's counters ([`ExtractStats::boundary_crossings`]
+/// tells a surface cut by the volume's boundary).
+pub fn extract_volume_stats(
+    vol: &Volume,
+    iso: f64,
+    opts: &VolumeOptions,
+) -> Result<(Mesh, ExtractStats), ExtractError> {
     vol.validate()?;
     vol.check_geometry()?;
     vol.check_finite()?;
@@ -64,7 +74,26 @@ pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Me
         Inside::Below => -1.0,
     };
     let (lo, hi) = vol.value_range();
-    let pad_value = (((hi - iso).abs().max((lo - iso).abs()) + 1.0) * 1e6) as f32;
+    // Samples are converted to f32 for extraction: values, the level and world positions
+    // must fit.
+    let limit = f32::MAX as f64 / 4.0;
+    if lo.abs().max(hi.abs()) > limit || iso.abs() > limit {
+        return Err(ExtractError::Input(format!(
+            "values {lo} .. {hi} or the iso level {iso} are beyond what 32-bit floats hold"
+        )));
+    }
+    for c in 0..8 {
+        let ijk = [0, 1, 2].map(|a| ((c >> a) & 1) as f64 * (d[a] - 1) as f64);
+        if vol.index_to_world(ijk).iter().any(|x| x.abs() > limit) {
+            return Err(ExtractError::Input(
+                "the volume's world coordinates are beyond what 32-bit floats hold".into(),
+            ));
+        }
+    }
+    // Any finite outside value will do for the padding: crossings are clamped near the
+    // data's boundary anyway.
+    let spread = (hi - iso).abs().max((lo - iso).abs());
+    let pad_value = ((spread + 1.0) * 1e3).min(f32::MAX as f64 / 2.0) as f32;
     let grid = Grid3 {
         origin: Vec3::splat(-(pad as f32)),
         spacing: Vec3::ONE,
@@ -82,7 +111,7 @@ pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Me
     if eo.normals == NormalMode::Gradient {
         eo.normals = NormalMode::Grid;
     }
-    let (mut mesh, _) = extract(&src, &eo)?;
+    let (mut mesh, stats) = extract(&src, &eo)?;
     // Index space to world: p = origin + A i; normals by the inverse transpose of A.
     let ax = vol.axes;
     let a = DMat3::from_cols(ax[0].into(), ax[1].into(), ax[2].into());
@@ -105,7 +134,7 @@ pub fn extract_volume(vol: &Volume, iso: f64, opts: &VolumeOptions) -> Result<Me
             t.swap(1, 2);
         }
     }
-    Ok(mesh)
+    Ok((mesh, stats))
 }
 
 /// Serves a [`Volume`] brick by brick, converting each brick's samples from the stored type
