@@ -181,6 +181,22 @@ impl BrickSource for VolumeSource<'_> {
         let size = [0, 1, 2].map(|a| vhi[a].saturating_sub(vlo[a]));
         let mut inside = false;
         let mut outside = false;
+        // Fast path: a whole brick inside the volume is copied straight into `out`.
+        let whole = (0..3).all(|a| {
+            size[a] == BRICK_NODES && base[a] + BRICK < gd[a] && vlo[a] + self.pad == base[a]
+        });
+        if whole && self.vol.copy_brick_f32(vlo, size, out).is_ok() {
+            for v in out.iter_mut() {
+                *v = self.rel(*v);
+                inside |= *v < 0.0;
+                outside |= *v >= 0.0;
+            }
+            return if inside && outside {
+                BrickFill::Filled
+            } else {
+                BrickFill::Skip
+            };
+        }
         // Per axis, the scratch coordinate of each brick node, or None outside the volume.
         let map = |a: usize| -> [Option<usize>; BRICK_NODES] {
             std::array::from_fn(|x| {
@@ -238,6 +254,71 @@ impl BrickSource for VolumeSource<'_> {
             )
         } else {
             self.pad_value
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sample::DenseSource;
+
+    /// The brick-by-brick volume source (fast path for whole bricks, slow path at the edges
+    /// and with padding) gives exactly the mesh of a dense array of the same values.
+    #[test]
+    fn volume_source_matches_a_dense_array() {
+        let dims = [29usize, 34, 21];
+        let n = dims[0] * dims[1] * dims[2];
+        let f = |i: usize| {
+            let (x, y, z) = (
+                i % dims[0],
+                (i / dims[0]) % dims[1],
+                i / (dims[0] * dims[1]),
+            );
+            let p = Vec3::new(x as f32 - 14.0, y as f32 - 16.5, z as f32 - 10.0);
+            (p.length() - 8.0) * 100.0 + 37.0 * ((x * 7 + y * 3 + z) % 5) as f32
+        };
+        let vol = Volume::new(dims, (0..n).map(|i| f(i) as i16).collect::<Vec<i16>>()).unwrap();
+        let iso = 150.0;
+        for close in [false, true] {
+            let opts = VolumeOptions {
+                extract: ExtractOptions {
+                    normals: NormalMode::None,
+                    ..Default::default()
+                },
+                close,
+                ..Default::default()
+            };
+            let a = extract_volume(&vol, iso, &opts).unwrap();
+            let pad = close as usize;
+            let pd = dims.map(|d| d + 2 * pad);
+            let (lo, hi) = vol.value_range();
+            let big = (((hi - iso).abs().max((lo - iso).abs()) + 1.0) * 1e3) as f32;
+            let mut vals = vec![big; pd[0] * pd[1] * pd[2]];
+            for k in 0..dims[2] {
+                for j in 0..dims[1] {
+                    for i in 0..dims[0] {
+                        let v = vol.get(i, j, k);
+                        vals[(i + pad) + pd[0] * ((j + pad) + pd[1] * (k + pad))] =
+                            (iso - v) as f32;
+                    }
+                }
+            }
+            let grid = Grid3 {
+                origin: Vec3::splat(-(pad as f32)),
+                spacing: Vec3::ONE,
+                dims: pd.map(|d| d as u32),
+            };
+            let src = DenseSource::new(grid, &vals).unwrap();
+            let (b, _) = extract(&src, &opts.extract).unwrap();
+            assert_eq!(a.triangles, b.triangles, "close {close}");
+            assert_eq!(a.positions.len(), b.positions.len());
+            for (p, q) in a.positions.iter().zip(&b.positions) {
+                for c in 0..3 {
+                    assert!((p[c] - q[c]).abs() < 1e-4, "close {close}: {p:?} vs {q:?}");
+                }
+            }
+            assert!(!a.triangles.is_empty());
         }
     }
 }
