@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result, anyhow};
 use blobby::extract::{
-    ExtractError, ExtractOptions, Inside, Method, NormalMode, VolumeOptions, extract,
+    ExtractError, ExtractOptions, ExtractStats, Inside, Method, NormalMode, VolumeOptions, extract,
     extract_volume_stats,
 };
 use blobby::grid::{Grid3, Resolution};
@@ -119,7 +119,9 @@ pub struct MeshArgs {
     /// DICOM directories with several series: the Series Instance UID or 1-based index.
     #[arg(long)]
     pub series: Option<String>,
-    /// Print the seconds of each stage as one JSON object on stderr.
+    /// Print the seconds of each stage as one JSON object on stderr: read, filter, extract (wall,
+    /// with its parts sample_cpu and polygonize_cpu summed over threads, merge and normals),
+    /// postprocess, write, total.
     #[arg(long)]
     pub timings: bool,
 }
@@ -330,6 +332,7 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         let grid = Grid3::fit(&field.bounds(), res, 1).map_err(bad)?;
         let src = FieldSource::new(&*field, grid);
         let (mesh, stats) = extract(&src, &opts).map_err(extract_error)?;
+        add_stage_times(&mut timings, &stats);
         if stats.boundary_crossings > 0 && !quiet {
             eprintln!(
                 "warning: the surface reaches the edge of the sampled bounds; the mesh is open there (set larger [mesh] bounds)"
@@ -372,6 +375,20 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// Adds the extraction's stage times to the `--timings` object (summed over levels): `sample`
+/// and `polygonize` are CPU seconds summed over threads, `merge` and `normals` wall seconds.
+fn add_stage_times(t: &mut serde_json::Map<String, serde_json::Value>, s: &ExtractStats) {
+    for (k, v) in [
+        ("sample_cpu", s.sample_seconds),
+        ("polygonize_cpu", s.polygonize_seconds),
+        ("merge", s.merge_seconds),
+        ("normals", s.normals_seconds),
+    ] {
+        let old = t.get(k).and_then(|x| x.as_f64()).unwrap_or(0.0);
+        t.insert(k.into(), (old + v).into());
+    }
 }
 
 /// Largest component, Taubin smoothing, decimation, in that order.
@@ -600,6 +617,7 @@ fn mesh_volume(
     for &iso in &a.iso {
         let (mesh, stats) =
             extract_volume_stats(&vol, iso, &vo).map_err(|e| extract_error(e).context(ctx()))?;
+        add_stage_times(timings, &stats);
         if stats.boundary_crossings > 0 && !a.close {
             eprintln!(
                 "warning: iso {iso}: the surface is cut by the volume's boundary and left open there (--close closes it)"

@@ -129,7 +129,7 @@ pub enum ExtractError {
 }
 
 /// Counters from one extraction.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ExtractStats {
     /// Cells of the grid.
     pub cells: u64,
@@ -139,6 +139,15 @@ pub struct ExtractStats {
     pub evaluated: u64,
     /// Cells crossed by the surface.
     pub surface_cells: u64,
+    /// Seconds spent filling bricks (sampling the field or converting the volume), summed over
+    /// threads.
+    pub sample_seconds: f64,
+    /// Seconds spent polygonising cells, summed over threads.
+    pub polygonize_seconds: f64,
+    /// Wall-clock seconds of joining the bricks' pieces into one mesh.
+    pub merge_seconds: f64,
+    /// Wall-clock seconds of computing vertex normals.
+    pub normals_seconds: f64,
     /// Crossed grid edges on the grid's outer faces: when not zero, the surface reaches the
     /// edge of the grid and the mesh is open there (give larger bounds, or close the volume).
     pub boundary_crossings: u64,
@@ -182,6 +191,8 @@ struct BrickMesh {
 }
 
 struct Worker {
+    fill_ns: u64,
+    poly_ns: u64,
     nodes: Vec<f32>,
     slots: Vec<(u32, u32)>,
     stamp: u32,
@@ -191,6 +202,8 @@ struct Worker {
 impl Worker {
     fn new() -> Self {
         Self {
+            fill_ns: 0,
+            poly_ns: 0,
             nodes: vec![0.0; BRICK_LEN],
             slots: vec![(0, 0); BRICK_LEN * 3],
             stamp: 0,
@@ -240,6 +253,8 @@ pub fn extract(
     // Output size so far, to stop before the mesh outgrows the memory limit.
     let made_tris = AtomicU64::new(0);
     let made_verts = AtomicU64::new(0);
+    let fill_ns = AtomicU64::new(0);
+    let poly_ns = AtomicU64::new(0);
     let too_large = AtomicBool::new(false);
     let cancelled = || {
         too_large.load(Ordering::Relaxed)
@@ -266,6 +281,8 @@ pub fn extract(
                     out.push(bm);
                 }
             }
+            fill_ns.fetch_add(std::mem::take(&mut w.fill_ns), Ordering::Relaxed);
+            poly_ns.fetch_add(std::mem::take(&mut w.poly_ns), Ordering::Relaxed);
             let d = done.fetch_add(chunk.len() as u64, Ordering::Relaxed) + chunk.len() as u64;
             if let Some(p) = &opts.progress {
                 p(d, total);
@@ -289,8 +306,13 @@ pub fn extract(
         evaluated: bricks.len() as u64 * BRICK_LEN as u64,
         surface_cells: bricks.iter().map(|b| b.surface_cells).sum(),
         boundary_crossings: bricks.iter().map(|b| b.boundary_crossings).sum(),
+        ..Default::default()
     };
-    let mesh = merge(&bricks, nb, &grid, src, opts)?;
+    stats.sample_seconds = fill_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+    stats.polygonize_seconds = poly_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+    let (mesh, merge_s, normals_s) = merge(&bricks, nb, &grid, src, opts)?;
+    stats.merge_seconds = merge_s;
+    stats.normals_seconds = normals_s;
     stats.active_bricks = bricks.len() as u64;
     Ok((mesh, stats))
 }
@@ -331,9 +353,19 @@ fn brick_mesh(
     rule: CellRule,
     w: &mut Worker,
 ) -> Option<BrickMesh> {
-    if src.fill(b, &mut w.nodes) == BrickFill::Skip {
+    let t0 = std::time::Instant::now();
+    let fill = src.fill(b, &mut w.nodes);
+    let t1 = std::time::Instant::now();
+    w.fill_ns += (t1 - t0).as_nanos() as u64;
+    if fill == BrickFill::Skip {
         return None;
     }
+    let out = brick_cells(grid, b, rule, w);
+    w.poly_ns += t1.elapsed().as_nanos() as u64;
+    out
+}
+
+fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Option<BrickMesh> {
     w.stamp = w.stamp.wrapping_add(1);
     if w.stamp == 0 {
         w.slots.iter_mut().for_each(|s| *s = (0, 0));
@@ -460,7 +492,8 @@ fn merge(
     grid: &Grid3,
     src: &dyn BrickSource,
     opts: &ExtractOptions,
-) -> Result<Mesh, ExtractError> {
+) -> Result<(Mesh, f64, f64), ExtractError> {
+    let t_merge = std::time::Instant::now();
     let nbu = nb.map(|v| v as usize);
     let mut slot = vec![u32::MAX; nbu[0] * nbu[1] * nbu[2]];
     let mut offsets = Vec::with_capacity(bricks.len());
@@ -563,6 +596,8 @@ fn merge(
         mesh.triangles
             .extend(b.tris.iter().map(|t| t.map(|r| map[r as usize])));
     }
+    let merge_s = t_merge.elapsed().as_secs_f64();
+    let t_normals = std::time::Instant::now();
     // Normals.
     match opts.normals {
         NormalMode::None => {}
@@ -603,7 +638,7 @@ fn merge(
             mesh.normals = normals;
         }
     }
-    Ok(mesh)
+    Ok((mesh, merge_s, t_normals.elapsed().as_secs_f64()))
 }
 
 fn vertex_normal(
