@@ -175,6 +175,8 @@ pub enum NormalsArg {
     Grid,
     /// Area-weighted face normals.
     Faces,
+    /// No normals.
+    None,
 }
 
 /// An error in what the user gave (exit status 2), as opposed to a failure of the work (1).
@@ -288,6 +290,7 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             NormalsArg::Gradient => NormalMode::Gradient,
             NormalsArg::Grid => NormalMode::Grid,
             NormalsArg::Faces => NormalMode::Faces,
+            NormalsArg::None => NormalMode::None,
         },
         ..Default::default()
     };
