@@ -550,3 +550,29 @@ fn surfaces_cut_by_the_grid_boundary_stay_manifold() {
         }
     }
 }
+
+#[test]
+fn cached_triangulations_equal_fresh_ones() {
+    // The per-cell rule keeps triangulations that the faces alone decide; a warm cache must
+    // give exactly what a fresh derivation gives (values with ties included).
+    use blobby::extract::cell::{CellPolygons, CellRule};
+    for rule in [CellRule::Mc33, CellRule::Classic] {
+        let mut warm = CellPolygons::default();
+        let mut rng = Rng(77);
+        for i in 0..60_000 {
+            let v: [f32; 8] = std::array::from_fn(|_| {
+                if i % 3 == 0 {
+                    (rng.range(0, 4) as f32 - 2.0) * 0.5
+                } else {
+                    rng.value()
+                }
+            });
+            let mut fresh = CellPolygons::default();
+            let a = fresh.build(&v, rule);
+            let b = warm.build(&v, rule);
+            assert_eq!(a, b, "{v:?}");
+            assert_eq!(fresh.tris, warm.tris, "{v:?}");
+            assert_eq!(fresh.extra, warm.extra, "{v:?}");
+        }
+    }
+}

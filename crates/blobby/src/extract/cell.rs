@@ -104,7 +104,7 @@ pub enum CellRule {
 
 /// Triangles of one cell. Vertex references `0..12` are the crossing points on the cell's
 /// edges, `12 + i` the added vertex `extra[i]` (cell-local coordinates in `[0, 1]^3`).
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct CellPolygons {
     /// Triangles, counter-clockwise seen from outside.
     pub tris: Vec<[u8; 3]>,
@@ -116,6 +116,35 @@ pub struct CellPolygons {
     pub t: [f32; 12],
     loops: Vec<u8>,
     loop_starts: Vec<usize>,
+    /// Triangulations already derived, by rule, sign configuration and face decisions, for
+    /// cells whose topology the faces alone decide (no interior test).
+    cache: Vec<Option<Box<Cached>>>,
+    /// For each added vertex of the current cell, the crossings it averages (0 for ring
+    /// vertices of tubes, which are never cached).
+    centre_masks: Vec<u16>,
+}
+
+/// A cell triangulation that depends only on its key: triangles, and the added vertices as
+/// the set of crossing points they average.
+#[derive(Clone, Debug)]
+struct Cached {
+    tris: Vec<[u8; 3]>,
+    extra: Vec<u16>,
+}
+
+impl Default for CellPolygons {
+    fn default() -> Self {
+        Self {
+            tris: Vec::new(),
+            extra: Vec::new(),
+            points: [Vec3::ZERO; 12],
+            t: [0.0; 12],
+            loops: Vec::new(),
+            loop_starts: Vec::new(),
+            cache: vec![None; 2 << 14],
+            centre_masks: Vec::new(),
+        }
+    }
 }
 
 struct Uf([u8; 8]);
@@ -317,6 +346,7 @@ impl CellPolygons {
     pub fn build(&mut self, v: &[f32; 8], rule: CellRule) -> usize {
         self.tris.clear();
         self.extra.clear();
+        self.centre_masks.clear();
         self.loops.clear();
         self.loop_starts.clear();
         let inside: [bool; 8] = std::array::from_fn(|c| v[c] < 0.0);
@@ -342,6 +372,34 @@ impl CellPolygons {
                 self.points[e] = pa + (pb - pa) * t;
             }
         }
+        // Face decisions: bit f set when face f is ambiguous and joins its inside corners.
+        let mut joined_bits = 0u8;
+        for f in 0..6 {
+            let c = FACES[f];
+            let ins = c.map(|x| inside[x]);
+            if ins[0] == ins[2] && ins[1] == ins[3] && ins[0] != ins[1] && rule == CellRule::Mc33 {
+                let i0 = if ins[0] { 0 } else { 1 };
+                if saddle_inside(
+                    vd[c[i0]],
+                    vd[c[(i0 + 1) % 4]],
+                    vd[c[(i0 + 2) % 4]],
+                    vd[c[(i0 + 3) % 4]],
+                ) {
+                    joined_bits |= 1 << f;
+                }
+            }
+        }
+        let cache_key = ((rule == CellRule::Classic) as usize) << 14
+            | (joined_bits as usize) << 8
+            | config as usize;
+        if let Some(c) = &self.cache[cache_key] {
+            self.tris.extend_from_slice(&c.tris);
+            for &mask in &c.extra {
+                let p = self.mask_centre(mask);
+                self.extra.push(p);
+            }
+            return self.tris.len();
+        }
         // Face segments: next[exit crossing] = entry crossing, inside on the left.
         let mut next = [u8::MAX; 12];
         let mut uf = Uf::new();
@@ -363,15 +421,7 @@ impl CellPolygons {
             } else if ncross == 4 {
                 // i0: the first inside corner of the face's cycle.
                 let i0 = if ins[0] { 0 } else { 1 };
-                let joined = match rule {
-                    CellRule::Classic => false,
-                    CellRule::Mc33 => saddle_inside(
-                        vd[c[i0]],
-                        vd[c[(i0 + 1) % 4]],
-                        vd[c[(i0 + 2) % 4]],
-                        vd[c[(i0 + 3) % 4]],
-                    ),
-                };
+                let joined = joined_bits & (1 << f) != 0;
                 // Exits are edges i0 and i0 + 2 (inside -> outside going counter-clockwise).
                 for x in [i0, (i0 + 2) % 4] {
                     let entry = if joined { (x + 1) % 4 } else { (x + 3) % 4 };
@@ -385,6 +435,7 @@ impl CellPolygons {
             }
         }
         // Interior test: only needed when one sign has several face-connected regions.
+        let mut interior = false;
         if rule == CellRule::Mc33 {
             let mut roots_in = 0u8;
             let mut roots_out = 0u8;
@@ -398,7 +449,8 @@ impl CellPolygons {
                     }
                 }
             }
-            if roots_in > 1 || roots_out > 1 {
+            interior = roots_in > 1 || roots_out > 1;
+            if interior {
                 // The sweep's joins added to the faces' (so that rounding in the sweep can
                 // never split what the exact face deciders joined).
                 let mut inner = interior_partition(&vd);
@@ -467,7 +519,30 @@ impl CellPolygons {
         for t in &mut self.tris {
             t.swap(1, 2);
         }
+        if !interior
+            && self.centre_masks.len() == self.extra.len()
+            && !self.centre_masks.contains(&0)
+        {
+            // The faces decided everything: keep it for the next cell with this key. Added
+            // vertices here are only disk centres, averages of their loop's crossings.
+            let extra = self.centre_masks.clone();
+            self.cache[cache_key] = Some(Box::new(Cached {
+                tris: self.tris.clone(),
+                extra,
+            }));
+        }
         self.tris.len()
+    }
+
+    /// The mean of the crossing points of the edges in `mask`, summed in edge order.
+    fn mask_centre(&self, mask: u16) -> Vec3 {
+        let mut sum = Vec3::ZERO;
+        for e in 0..12 {
+            if mask & (1 << e) != 0 {
+                sum += self.points[e];
+            }
+        }
+        sum / mask.count_ones() as f32
     }
 
     fn loop_slice(&self, l: usize) -> (usize, usize) {
@@ -501,9 +576,12 @@ impl CellPolygons {
                 return;
             }
         }
-        let c = lp[..n].iter().map(|&r| self.pos(r)).sum::<Vec3>() / n as f32;
+        // Summed in edge order, as a cached triangulation recomputes it.
+        let mask = lp[..n].iter().fold(0u16, |m, &r| m | (1 << r));
+        let c = self.mask_centre(mask);
         let ci = (12 + self.extra.len()) as u8;
         self.extra.push(c);
+        self.centre_masks.push(mask);
         for j in 0..n {
             self.tris.push([ci, lp[j], lp[(j + 1) % n]]);
         }
@@ -567,6 +645,7 @@ impl CellPolygons {
         for &r in &a {
             ring.push((12 + self.extra.len()) as u8);
             self.extra.push((self.pos(r) + centre) * 0.5);
+            self.centre_masks.push(0);
         }
         let ring_rev: Vec<u8> = ring.iter().rev().copied().collect();
         self.stitch(&a, &ring_rev);
