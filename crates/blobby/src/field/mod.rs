@@ -66,47 +66,34 @@ pub trait Field: Send + Sync {
     }
 }
 
-impl<F: Field + ?Sized> Field for Box<F> {
-    fn value(&self, p: Vec3) -> f32 {
-        (**self).value(p)
-    }
-    fn gradient(&self, p: Vec3) -> Vec3 {
-        (**self).gradient(p)
-    }
-    fn bounds(&self) -> Aabb {
-        (**self).bounds()
-    }
-    fn range(&self, b: &Aabb) -> Interval {
-        (**self).range(b)
-    }
-    fn values(&self, points: &[Vec3], out: &mut [f32]) {
-        (**self).values(points, out)
-    }
-    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
-        (**self).values_in(region, points, out)
-    }
+/// Smart pointers to fields are fields.
+macro_rules! forward_field {
+    ($($ptr:ident)::+) => {
+        impl<F: Field + ?Sized> Field for $($ptr)::+<F> {
+            fn value(&self, p: Vec3) -> f32 {
+                (**self).value(p)
+            }
+            fn gradient(&self, p: Vec3) -> Vec3 {
+                (**self).gradient(p)
+            }
+            fn bounds(&self) -> Aabb {
+                (**self).bounds()
+            }
+            fn range(&self, b: &Aabb) -> Interval {
+                (**self).range(b)
+            }
+            fn values(&self, points: &[Vec3], out: &mut [f32]) {
+                (**self).values(points, out)
+            }
+            fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
+                (**self).values_in(region, points, out)
+            }
+        }
+    };
 }
 
-impl<F: Field + ?Sized> Field for std::sync::Arc<F> {
-    fn value(&self, p: Vec3) -> f32 {
-        (**self).value(p)
-    }
-    fn gradient(&self, p: Vec3) -> Vec3 {
-        (**self).gradient(p)
-    }
-    fn bounds(&self) -> Aabb {
-        (**self).bounds()
-    }
-    fn range(&self, b: &Aabb) -> Interval {
-        (**self).range(b)
-    }
-    fn values(&self, points: &[Vec3], out: &mut [f32]) {
-        (**self).values(points, out)
-    }
-    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
-        (**self).values_in(region, points, out)
-    }
-}
+forward_field!(Box);
+forward_field!(std::sync::Arc);
 
 /// A boxed, shareable field.
 pub type BoxedField = Box<dyn Field>;
