@@ -28,6 +28,19 @@ pub enum BrickFill {
     Skip,
 }
 
+impl BrickFill {
+    /// `Filled` when the node values hold both signs (zero counts as outside), else `Skip`.
+    pub fn classify(nodes: &[f32]) -> BrickFill {
+        let inside = nodes.iter().any(|&v| v < 0.0);
+        let outside = nodes.iter().any(|&v| v >= 0.0);
+        if inside && outside {
+            BrickFill::Filled
+        } else {
+            BrickFill::Skip
+        }
+    }
+}
+
 /// A grid of values, served brick by brick. Values are relative to the iso level: negative
 /// inside, and a value of exactly zero counts as outside.
 pub trait BrickSource: Sync {
@@ -167,8 +180,6 @@ impl BrickSource for DenseSource<'_> {
     fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
         let d = self.grid.dims.map(|v| v as usize);
         let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
-        let mut inside = false;
-        let mut outside = false;
         for z in 0..BRICK_NODES {
             let k = (base[2] + z).min(d[2] - 1);
             for y in 0..BRICK_NODES {
@@ -177,18 +188,11 @@ impl BrickSource for DenseSource<'_> {
                 let o = (y + BRICK_NODES * z) * BRICK_NODES;
                 for x in 0..BRICK_NODES {
                     let i = (base[0] + x).min(d[0] - 1);
-                    let v = self.values[row + i];
-                    out[o + x] = v;
-                    inside |= v < 0.0;
-                    outside |= v >= 0.0;
+                    out[o + x] = self.values[row + i];
                 }
             }
         }
-        if inside && outside {
-            BrickFill::Filled
-        } else {
-            BrickFill::Skip
-        }
+        BrickFill::classify(out)
     }
 
     fn node(&self, i: i64, j: i64, k: i64) -> f32 {

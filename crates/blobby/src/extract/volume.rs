@@ -179,8 +179,6 @@ impl BrickSource for VolumeSource<'_> {
             vhi[a] = (last + 1).saturating_sub(self.pad).min(d[a]);
         }
         let size = [0, 1, 2].map(|a| vhi[a].saturating_sub(vlo[a]));
-        let mut inside = false;
-        let mut outside = false;
         // Fast path: a whole brick inside the volume is copied straight into `out`.
         let whole = (0..3).all(|a| {
             size[a] == BRICK_NODES && base[a] + BRICK < gd[a] && vlo[a] + self.pad == base[a]
@@ -188,14 +186,8 @@ impl BrickSource for VolumeSource<'_> {
         if whole && self.vol.copy_brick_f32(vlo, size, out).is_ok() {
             for v in out.iter_mut() {
                 *v = self.rel(*v);
-                inside |= *v < 0.0;
-                outside |= *v >= 0.0;
             }
-            return if inside && outside {
-                BrickFill::Filled
-            } else {
-                BrickFill::Skip
-            };
+            return BrickFill::classify(out);
         }
         // Per axis, the scratch coordinate of each brick node, or None outside the volume.
         let map = |a: usize| -> [Option<usize>; BRICK_NODES] {
@@ -224,17 +216,11 @@ impl BrickSource for VolumeSource<'_> {
                             _ => self.pad_value,
                         };
                         out[o + x] = v;
-                        inside |= v < 0.0;
-                        outside |= v >= 0.0;
                     }
                 }
             }
         });
-        if inside && outside {
-            BrickFill::Filled
-        } else {
-            BrickFill::Skip
-        }
+        BrickFill::classify(out)
     }
 
     fn node(&self, i: i64, j: i64, k: i64) -> f32 {
