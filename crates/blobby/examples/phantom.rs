@@ -1,5 +1,6 @@
-//! Writes the head phantom (`blobby::phantom::head_phantom`) as a NRRD file, for benchmarks
-//! and trials: `cargo run --release -p blobby --example phantom -- OUT.nrrd NX NY NZ [SPACING]`.
+//! Writes the head phantom (`blobby::phantom::head_phantom`) as a NRRD file (or a `.npy`
+//! array), for benchmarks and trials:
+//! `cargo run --release -p blobby --example phantom -- OUT.nrrd NX NY NZ [SPACING]`.
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -16,5 +17,10 @@ fn main() {
         .map(|s| s.parse().expect("a spacing"))
         .unwrap_or(0.5);
     let vol = blobby::phantom::head_phantom([dims[0], dims[1], dims[2]], [sp, sp, sp]);
-    blobby::io::nrrd::write_nrrd(std::path::Path::new(&args[0]), &vol).expect("write");
+    let out = std::path::Path::new(&args[0]);
+    if out.extension().is_some_and(|e| e == "npy") {
+        blobby::io::npy::write_npy(out, &vol).expect("write");
+    } else {
+        blobby::io::nrrd::write_nrrd(out, &vol).expect("write");
+    }
 }

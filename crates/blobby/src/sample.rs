@@ -67,6 +67,13 @@ pub trait BrickSource: Sync {
         let _ = p;
         None
     }
+
+    /// All node values as one dense array (x fastest, the grid's node count), when the
+    /// source holds them so: extraction then runs in row passes over the array instead of
+    /// brick by brick (same mesh, faster).
+    fn dense_values(&self) -> Option<&[f32]> {
+        None
+    }
 }
 
 /// Samples a [`Field`] on a grid, skipping bricks the surface cannot cross.
@@ -203,5 +210,9 @@ impl BrickSource for DenseSource<'_> {
             k.clamp(0, d[2] - 1),
         );
         self.values[(i + d[0] * (j + d[1] * k)) as usize]
+    }
+
+    fn dense_values(&self) -> Option<&[f32]> {
+        Some(self.values)
     }
 }

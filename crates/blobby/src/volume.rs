@@ -767,7 +767,9 @@ fn brick_rows<T>(
 }
 
 /// Per-type conversions and reductions, monomorphised by [`with_data!`].
-trait Voxel: Copy {
+pub(crate) trait Voxel: Copy + Send + Sync {
+    /// Floating-point storage (values may be non-finite or huge).
+    const FLOAT: bool;
     fn to_f64(self) -> f64;
     fn to_f32(self) -> f32;
     /// Min and max of a row as `f64`, ignoring NaN; `None` if the row has no non-NaN value.
@@ -777,9 +779,10 @@ trait Voxel: Copy {
 /// Implements [`Voxel`] for each type, with `$min_max` (over the slice `$row`) as the body
 /// of `row_min_max`.
 macro_rules! impl_voxel {
-    ($($t:ty),* ; |$row:ident| $min_max:block) => {
+    ($float:expr; $($t:ty),* ; |$row:ident| $min_max:block) => {
         $(
             impl Voxel for $t {
+                const FLOAT: bool = $float;
                 #[inline]
                 fn to_f64(self) -> f64 {
                     self as f64
@@ -794,7 +797,7 @@ macro_rules! impl_voxel {
     };
 }
 
-impl_voxel!(u8, i8, u16, i16, u32, i32, u64, i64; |row| {
+impl_voxel!(false; u8, i8, u16, i16, u32, i32, u64, i64; |row| {
     if row.is_empty() {
         return None;
     }
@@ -804,7 +807,7 @@ impl_voxel!(u8, i8, u16, i16, u32, i32, u64, i64; |row| {
     Some((lo.to_f64(), hi.to_f64()))
 });
 
-impl_voxel!(f32, f64; |row| {
+impl_voxel!(true; f32, f64; |row| {
     // `min`/`max` return the non-NaN operand, so NaNs drop out; an all-NaN row leaves
     // lo > hi.
     let (lo, hi) = row.iter().fold(

@@ -127,9 +127,11 @@ pub struct CellPolygons {
 /// A cell triangulation that depends only on its key: triangles, and the added vertices as
 /// the set of crossing points they average.
 #[derive(Clone, Debug)]
-struct Cached {
-    tris: Vec<[u8; 3]>,
-    extra: Vec<u16>,
+pub(crate) struct Cached {
+    /// Triangles, as in [`CellPolygons::tris`].
+    pub(crate) tris: Vec<[u8; 3]>,
+    /// Added vertices, each as the mask of the crossings it averages (see [`centre`]).
+    pub(crate) extra: Vec<u16>,
 }
 
 impl Default for CellPolygons {
@@ -340,7 +342,130 @@ fn interior_partition(v: &[f64; 8]) -> Uf {
     out
 }
 
+/// The crossing of edge `e` (whose corners have opposite signs): its parameter from the
+/// edge's lower corner, kept [`TIE_OFFSET`] away from both corners, and its cell-local point.
+#[inline]
+fn crossing(vd: &[f64; 8], e: usize) -> (f32, Vec3) {
+    let [a, b] = EDGES[e];
+    let t = (vd[a] / (vd[a] - vd[b])) as f32;
+    let t = t.clamp(TIE_OFFSET, 1.0 - TIE_OFFSET);
+    let pa = Vec3::from(CORNERS[a].map(|c| c as f32));
+    let pb = Vec3::from(CORNERS[b].map(|c| c as f32));
+    (t, pa + (pb - pa) * t)
+}
+
+/// The faces with four crossings (ambiguous) of each sign configuration, as bit masks.
+pub(crate) const AMBIGUOUS_FACES: [u8; 256] = {
+    let mut out = [0u8; 256];
+    let mut config = 0;
+    while config < 256 {
+        let mut f = 0;
+        while f < 6 {
+            let c = FACES[f];
+            let ins = [
+                (config >> c[0]) & 1,
+                (config >> c[1]) & 1,
+                (config >> c[2]) & 1,
+                (config >> c[3]) & 1,
+            ];
+            if ins[0] == ins[2] && ins[1] == ins[3] && ins[0] != ins[1] {
+                out[config] |= 1 << f;
+            }
+            f += 1;
+        }
+        config += 1;
+    }
+    out
+};
+
+/// The crossed edges of each sign configuration, as bit masks.
+pub(crate) const CROSSED_EDGES: [u16; 256] = {
+    let mut out = [0u16; 256];
+    let mut config = 0;
+    while config < 256 {
+        let mut e = 0;
+        while e < 12 {
+            if ((config >> EDGES[e][0]) & 1) != ((config >> EDGES[e][1]) & 1) {
+                out[config] |= 1 << e;
+            }
+            e += 1;
+        }
+        config += 1;
+    }
+    out
+};
+
+/// The face decisions of a cell: bit `f` set when face `f` is ambiguous and its saddle joins
+/// its inside corners (always clear under the classic rule).
+#[inline]
+fn face_bits(config: u8, vd: &[f64; 8], rule: CellRule) -> u8 {
+    let ambiguous = AMBIGUOUS_FACES[config as usize];
+    if rule == CellRule::Classic || ambiguous == 0 {
+        return 0;
+    }
+    let mut joined_bits = 0u8;
+    for f in 0..6 {
+        if ambiguous & (1 << f) == 0 {
+            continue;
+        }
+        let c = FACES[f];
+        let i0 = if config & (1 << c[0]) != 0 { 0 } else { 1 };
+        if saddle_inside(
+            vd[c[i0]],
+            vd[c[(i0 + 1) % 4]],
+            vd[c[(i0 + 2) % 4]],
+            vd[c[(i0 + 3) % 4]],
+        ) {
+            joined_bits |= 1 << f;
+        }
+    }
+    joined_bits
+}
+
+#[inline]
+fn cache_key(config: u8, joined_bits: u8, rule: CellRule) -> usize {
+    ((rule == CellRule::Classic) as usize) << 14 | (joined_bits as usize) << 8 | config as usize
+}
+
+/// The mean of the crossing points of the edges in `mask` of a cell with corner values `v`
+/// (relative to the level), summed in edge order: the added vertex of a cached disk,
+/// bit for bit what [`CellPolygons::build`] makes.
+pub(crate) fn centre(v: &[f32; 8], mask: u16) -> Vec3 {
+    let vd: [f64; 8] = v.map(|x| x as f64);
+    let mut sum = Vec3::ZERO;
+    for e in 0..12 {
+        if mask & (1 << e) != 0 {
+            sum += crossing(&vd, e).1;
+        }
+    }
+    sum / mask.count_ones() as f32
+}
+
 impl CellPolygons {
+    /// The cached triangulation of a cell with sign configuration `config` (bit `c` set when
+    /// corner `c` is inside), if one is kept; `v` gives the corner values and is called only
+    /// when an ambiguous face needs deciding. On a miss, the values (if they were loaded) come
+    /// back so that [`CellPolygons::build`] can use them.
+    #[inline]
+    pub(crate) fn cached(
+        &self,
+        config: u8,
+        v: impl FnOnce() -> [f32; 8],
+        rule: CellRule,
+    ) -> Result<&Cached, Option<[f32; 8]>> {
+        let (joined, loaded) = if rule == CellRule::Mc33 && AMBIGUOUS_FACES[config as usize] != 0 {
+            let v = v();
+            let vd: [f64; 8] = v.map(|x| x as f64);
+            (face_bits(config, &vd, rule), Some(v))
+        } else {
+            (0, None)
+        };
+        match &self.cache[cache_key(config, joined, rule)] {
+            Some(c) => Ok(c),
+            None => Err(loaded),
+        }
+    }
+
     /// Triangulates one cell with corner values `v` (relative to the iso level). Returns the
     /// number of triangles (0 when the cell is not crossed).
     pub fn build(&mut self, v: &[f32; 8], rule: CellRule) -> usize {
@@ -364,34 +489,14 @@ impl CellPolygons {
             let [a, b] = EDGES[e];
             if inside[a] != inside[b] {
                 crossed[e] = true;
-                let t = (vd[a] / (vd[a] - vd[b])) as f32;
-                let t = t.clamp(TIE_OFFSET, 1.0 - TIE_OFFSET);
+                let (t, p) = crossing(&vd, e);
                 self.t[e] = t;
-                let pa = Vec3::from(CORNERS[a].map(|c| c as f32));
-                let pb = Vec3::from(CORNERS[b].map(|c| c as f32));
-                self.points[e] = pa + (pb - pa) * t;
+                self.points[e] = p;
             }
         }
         // Face decisions: bit f set when face f is ambiguous and joins its inside corners.
-        let mut joined_bits = 0u8;
-        for f in 0..6 {
-            let c = FACES[f];
-            let ins = c.map(|x| inside[x]);
-            if ins[0] == ins[2] && ins[1] == ins[3] && ins[0] != ins[1] && rule == CellRule::Mc33 {
-                let i0 = if ins[0] { 0 } else { 1 };
-                if saddle_inside(
-                    vd[c[i0]],
-                    vd[c[(i0 + 1) % 4]],
-                    vd[c[(i0 + 2) % 4]],
-                    vd[c[(i0 + 3) % 4]],
-                ) {
-                    joined_bits |= 1 << f;
-                }
-            }
-        }
-        let cache_key = ((rule == CellRule::Classic) as usize) << 14
-            | (joined_bits as usize) << 8
-            | config as usize;
+        let joined_bits = face_bits(config, &vd, rule);
+        let cache_key = cache_key(config, joined_bits, rule);
         if let Some(c) = &self.cache[cache_key] {
             self.tris.extend_from_slice(&c.tris);
             for &mask in &c.extra {

@@ -14,6 +14,7 @@
 //! interpolant's isosurface in every cell (see [`cell`]).
 
 pub mod cell;
+mod dense;
 mod volume;
 
 pub use volume::{Inside, VolumeOptions, extract_volume, extract_volume_stats};
@@ -240,6 +241,19 @@ pub fn extract(
             "a grid needs at least 2 nodes per axis, found {:?}",
             grid.dims
         )));
+    }
+    if let Some(values) = src.dense_values() {
+        let nodes = dense::RelNodes {
+            dims: grid.dims.map(|d| d as usize),
+            values,
+        };
+        return match dense::extract_nodes(&nodes, &dense::Frame::of_grid(&grid), opts) {
+            Ok(r) => Ok(r),
+            Err(dense::DenseError::Extract(e)) => Err(e),
+            Err(dense::DenseError::BadValue) => Err(ExtractError::Input(
+                "the grid holds values that cannot be meshed".into(),
+            )),
+        };
     }
     check_memory(&grid, opts.memory_limit)?;
     let nb = brick_dims(&grid);
@@ -617,28 +631,33 @@ fn merge(
             for &(_, bi, li) in &orphans {
                 normals.push(vertex_normal(src, grid, &bricks[bi], li, mode).to_array());
             }
-            // Added vertices and vanishing gradients: area-weighted face normals there.
-            if normals.iter().any(|n| n == &[0.0; 3]) {
-                let mut acc = vec![Vec3::ZERO; normals.len()];
-                for t in &mesh.triangles {
-                    if t.iter().any(|&v| normals[v as usize] == [0.0; 3]) {
-                        let [a, b, c] = t.map(|v| Vec3::from(mesh.positions[v as usize]));
-                        let n = (b - a).cross(c - a);
-                        for &v in t {
-                            acc[v as usize] += n;
-                        }
-                    }
-                }
-                for (n, a) in normals.iter_mut().zip(acc) {
-                    if n == &[0.0; 3] {
-                        *n = a.try_normalize().unwrap_or(Vec3::Z).to_array();
-                    }
-                }
-            }
+            fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
             mesh.normals = normals;
         }
     }
     Ok((mesh, merge_s, t_normals.elapsed().as_secs_f64()))
+}
+
+/// Replaces zero normals (added vertices, vanishing gradients) by area-weighted face normals.
+fn fill_zero_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]], normals: &mut [[f32; 3]]) {
+    if !normals.iter().any(|n| n == &[0.0; 3]) {
+        return;
+    }
+    let mut acc = vec![Vec3::ZERO; normals.len()];
+    for t in triangles {
+        if t.iter().any(|&v| normals[v as usize] == [0.0; 3]) {
+            let [a, b, c] = t.map(|v| Vec3::from(positions[v as usize]));
+            let n = (b - a).cross(c - a);
+            for &v in t {
+                acc[v as usize] += n;
+            }
+        }
+    }
+    for (n, a) in normals.iter_mut().zip(acc) {
+        if n == &[0.0; 3] {
+            *n = a.try_normalize().unwrap_or(Vec3::Z).to_array();
+        }
+    }
 }
 
 fn vertex_normal(

@@ -1,12 +1,11 @@
 //! Isosurfaces of scalar volumes, in world coordinates.
 
-use super::{ExtractError, ExtractOptions, ExtractStats, NormalMode, extract};
+use super::dense::{self, DenseError, Frame, Nodes, pack_row};
+use super::{ExtractError, ExtractOptions, ExtractStats, NormalMode};
 use crate::grid::Grid3;
 use crate::mesh::Mesh;
-use crate::sample::{BRICK, BRICK_NODES, BrickFill, BrickSource};
-use crate::volume::Volume;
-use glam::{DMat3, DVec3, Vec3};
-use std::cell::RefCell;
+use crate::volume::{Volume, Voxel, with_data};
+use glam::{DMat3, DVec3};
 
 /// Which side of the iso level is inside.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -45,7 +44,6 @@ pub fn extract_volume_stats(
 ) -> Result<(Mesh, ExtractStats), ExtractError> {
     vol.validate()?;
     vol.check_geometry()?;
-    vol.check_finite()?;
     if vol.dims.iter().any(|&n| n + 2 > Grid3::MAX_DIM as usize) {
         return Err(ExtractError::Input(format!(
             "a volume of {}x{}x{} samples is larger than {} per axis",
@@ -73,13 +71,12 @@ pub fn extract_volume_stats(
         Inside::Above => 1.0,
         Inside::Below => -1.0,
     };
-    let (lo, hi) = vol.value_range();
     // Samples are converted to f32 for extraction: values, the level and world positions
     // must fit.
     let limit = f32::MAX as f64 / 4.0;
-    if lo.abs().max(hi.abs()) > limit || iso.abs() > limit {
+    if iso.abs() > limit {
         return Err(ExtractError::Input(format!(
-            "values {lo} .. {hi} or the iso level {iso} are beyond what 32-bit floats hold"
+            "the iso level {iso} is beyond what 32-bit floats hold"
         )));
     }
     for c in 0..8 {
@@ -91,153 +88,200 @@ pub fn extract_volume_stats(
         }
     }
     // Any finite outside value will do for the padding: crossings are clamped near the
-    // data's boundary anyway.
-    let spread = (hi - iso).abs().max((lo - iso).abs());
-    let pad_value = ((spread + 1.0) * 1e3).min(f32::MAX as f64 / 2.0) as f32;
-    let grid = Grid3 {
-        origin: Vec3::splat(-(pad as f32)),
-        spacing: Vec3::ONE,
-        dims: dims.map(|x| x as u32),
+    // data's boundary anyway. (Without padding, the values' range is checked while the
+    // samples are classified, in the same pass.)
+    let pad_value = if pad > 0 {
+        let (lo, hi) = value_range_checked(vol, iso, limit)?;
+        let spread = (hi - iso).abs().max((lo - iso).abs());
+        ((spread + 1.0) * 1e3).min(f32::MAX as f64 / 2.0) as f32
+    } else {
+        1.0
     };
-    let src = VolumeSource {
-        vol,
-        grid,
-        pad,
-        sign,
-        iso,
-        pad_value,
+    // Index space (of the padded grid) to world: p = origin + A (n - pad).
+    let ax = vol.axes;
+    let a = DMat3::from_cols(ax[0].into(), ax[1].into(), ax[2].into());
+    let frame = Frame {
+        origin: DVec3::from(vol.origin) - a * DVec3::splat(pad as f64),
+        axes: a,
     };
     let mut eo = opts.extract.clone();
     if eo.normals == NormalMode::Gradient {
         eo.normals = NormalMode::Grid;
     }
-    let (mut mesh, stats) = extract(&src, &eo)?;
-    // Index space to world: p = origin + A i; normals by the inverse transpose of A.
-    let ax = vol.axes;
-    let a = DMat3::from_cols(ax[0].into(), ax[1].into(), ax[2].into());
-    let origin = DVec3::from(vol.origin);
-    let nt = a.inverse().transpose();
-    for p in &mut mesh.positions {
-        *p = (origin + a * Vec3::from(*p).as_dvec3())
-            .as_vec3()
-            .to_array();
-    }
-    for nrm in &mut mesh.normals {
-        *nrm = (nt * Vec3::from(*nrm).as_dvec3())
-            .normalize_or_zero()
-            .as_vec3()
-            .to_array();
-    }
-    if a.determinant() < 0.0 {
-        // A mirrored frame turns the winding inside out; the normals stay outward.
-        for t in &mut mesh.triangles {
-            t.swap(1, 2);
+    let run = with_data!(&vol.data, v => {
+        let nodes = VolumeNodes::new(v, vol, dims, pad, sign, iso, pad_value, limit);
+        dense::extract_nodes(&nodes, &frame, &eo)
+    });
+    let (mesh, stats) = match run {
+        Ok(r) => r,
+        Err(DenseError::Extract(e)) => return Err(e),
+        Err(DenseError::BadValue) => {
+            // Found while classifying: name the first bad voxel (or the range).
+            value_range_checked(vol, iso, limit)?;
+            return Err(ExtractError::Input(
+                "the volume holds values that cannot be meshed".into(),
+            ));
         }
-    }
+    };
     Ok((mesh, stats))
 }
 
-/// Serves a [`Volume`] brick by brick, converting each brick's samples from the stored type
-/// (no f32 copy of the whole volume), relative to the iso level, with an optional layer of
-/// outside samples around it.
-struct VolumeSource<'a> {
-    vol: &'a Volume,
-    grid: Grid3,
+/// The next f32 above `x` (finite `x`; `f32::next_up` needs a newer compiler than ours).
+fn next_up(x: f32) -> f32 {
+    if x == 0.0 {
+        f32::from_bits(1)
+    } else if x > 0.0 {
+        f32::from_bits(x.to_bits() + 1)
+    } else {
+        f32::from_bits(x.to_bits() - 1)
+    }
+}
+
+/// The next f32 below `x` (finite `x`).
+fn next_down(x: f32) -> f32 {
+    -next_up(-x)
+}
+
+/// `Ok((lo, hi))` when every value is finite and, like the level, within what 32-bit floats
+/// hold (`limit`); else the error naming the first bad voxel or the range.
+fn value_range_checked(vol: &Volume, iso: f64, limit: f64) -> Result<(f64, f64), ExtractError> {
+    vol.check_finite()?;
+    let (lo, hi) = vol.value_range();
+    if lo.abs().max(hi.abs()) > limit {
+        return Err(ExtractError::Input(format!(
+            "values {lo} .. {hi} or the iso level {iso} are beyond what 32-bit floats hold"
+        )));
+    }
+    Ok((lo, hi))
+}
+
+/// A [`Volume`]'s samples in their stored type (no f32 copy of the volume), relative to the
+/// level, with an optional layer of outside samples around them.
+struct VolumeNodes<'a, T: Voxel> {
+    data: &'a [T],
+    /// Samples per axis (without padding).
+    size: [usize; 3],
+    /// Nodes per axis (with padding).
+    dims: [usize; 3],
     pad: usize,
     sign: f64,
     iso: f64,
+    rescale: Option<[f64; 2]>,
     pad_value: f32,
+    /// A value `v` (as f32, rescaled) is inside exactly when `v > threshold` (inside above)
+    /// or `v < threshold` (inside below): the same test as `rel(v) < 0`, exactly.
+    threshold: f32,
+    above: bool,
+    limit: f32,
 }
 
-thread_local! {
-    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
-}
+impl<'a, T: Voxel> VolumeNodes<'a, T> {
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        data: &'a [T],
+        vol: &Volume,
+        dims: [usize; 3],
+        pad: usize,
+        sign: f64,
+        iso: f64,
+        pad_value: f32,
+        limit: f64,
+    ) -> Self {
+        let mut n = Self {
+            data,
+            size: vol.dims,
+            dims,
+            pad,
+            sign,
+            iso,
+            rescale: vol.is_rescaled().then_some(vol.rescale),
+            pad_value,
+            threshold: 0.0,
+            above: sign > 0.0,
+            limit: limit as f32,
+        };
+        n.threshold = n.find_threshold();
+        n
+    }
 
-impl VolumeSource<'_> {
+    /// The sample as f32, rescaled, exactly as [`Volume::get_f32`] gives it.
     #[inline]
-    fn rel(&self, v: f32) -> f32 {
+    fn value(&self, s: T) -> f32 {
+        match self.rescale {
+            Some([slope, intercept]) => (s.to_f64() * slope + intercept) as f32,
+            None => s.to_f32(),
+        }
+    }
+
+    /// Relative to the level, negative inside.
+    #[inline]
+    fn rel_of(&self, v: f32) -> f32 {
         (self.sign * (self.iso - v as f64)) as f32
     }
+
+    /// `rel_of` is monotone in `v`, so its sign changes at one f32: found by stepping from
+    /// the level's nearest f32.
+    fn find_threshold(&self) -> f32 {
+        let inside = |v: f32| self.rel_of(v) < 0.0;
+        let mut t = self.iso as f32;
+        if self.above {
+            // Largest t that is not inside: inside <=> v > t.
+            while inside(t) {
+                t = next_down(t);
+            }
+            while !inside(next_up(t)) {
+                t = next_up(t);
+            }
+        } else {
+            // Smallest t that is not inside: inside <=> v < t.
+            while inside(t) {
+                t = next_up(t);
+            }
+            while !inside(next_down(t)) {
+                t = next_down(t);
+            }
+        }
+        t
+    }
 }
 
-impl BrickSource for VolumeSource<'_> {
-    fn grid(&self) -> &Grid3 {
-        &self.grid
+impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
+    fn dims(&self) -> [usize; 3] {
+        self.dims
     }
 
-    fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
-        let d = self.vol.dims;
-        let gd = self.grid.dims.map(|x| x as usize);
-        // Grid node n (padded) is volume voxel n - pad.
-        let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
-        let mut vlo = [0usize; 3];
-        let mut vhi = [0usize; 3];
-        for a in 0..3 {
-            let first = base[a];
-            let last = (base[a] + BRICK).min(gd[a] - 1);
-            vlo[a] = first.saturating_sub(self.pad).min(d[a]);
-            vhi[a] = (last + 1).saturating_sub(self.pad).min(d[a]);
+    fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool {
+        out.fill(0);
+        let p = self.pad;
+        let [nx, ny, nz] = self.size;
+        if j < p || k < p || j - p >= ny || k - p >= nz {
+            return true;
         }
-        let size = [0, 1, 2].map(|a| vhi[a].saturating_sub(vlo[a]));
-        // Fast path: a whole brick inside the volume is copied straight into `out`.
-        let whole = (0..3).all(|a| {
-            size[a] == BRICK_NODES && base[a] + BRICK < gd[a] && vlo[a] + self.pad == base[a]
-        });
-        if whole && self.vol.copy_brick_f32(vlo, size, out).is_ok() {
-            for v in out.iter_mut() {
-                *v = self.rel(*v);
-            }
-            return BrickFill::classify(out);
+        let row = &self.data[((j - p) + ny * (k - p)) * nx..][..nx];
+        let t = self.threshold;
+        match (self.rescale.is_some(), self.above) {
+            (false, true) => pack_row(row, p, out, |s| s.to_f32() > t),
+            (false, false) => pack_row(row, p, out, |s| s.to_f32() < t),
+            (true, true) => pack_row(row, p, out, |s| self.value(s) > t),
+            (true, false) => pack_row(row, p, out, |s| self.value(s) < t),
         }
-        // Per axis, the scratch coordinate of each brick node, or None outside the volume.
-        let map = |a: usize| -> [Option<usize>; BRICK_NODES] {
-            std::array::from_fn(|x| {
-                let g = (base[a] + x).min(gd[a] - 1);
-                let v = g as isize - self.pad as isize - vlo[a] as isize;
-                (v >= 0 && (v as usize) < size[a]).then_some(v as usize)
-            })
-        };
-        let (mx, my, mz) = (map(0), map(1), map(2));
-        SCRATCH.with(|s| {
-            let mut s = s.borrow_mut();
-            let n = size[0] * size[1] * size[2];
-            s.resize(n, 0.0);
-            let ok = n == 0 || self.vol.copy_brick_f32(vlo, size, &mut s[..n]).is_ok();
-            for z in 0..BRICK_NODES {
-                for y in 0..BRICK_NODES {
-                    let o = (y + BRICK_NODES * z) * BRICK_NODES;
-                    let row = match (ok, my[y], mz[z]) {
-                        (true, Some(j), Some(k)) => Some(size[0] * (j + size[1] * k)),
-                        _ => None,
-                    };
-                    for x in 0..BRICK_NODES {
-                        let v = match (row, mx[x]) {
-                            (Some(r), Some(i)) => self.rel(s[r + i]),
-                            _ => self.pad_value,
-                        };
-                        out[o + x] = v;
-                    }
-                }
-            }
-        });
-        BrickFill::classify(out)
+        if T::FLOAT || self.rescale.is_some() {
+            // NaN fails the comparison too.
+            let lim = self.limit;
+            row.iter()
+                .fold(true, |ok, &s| ok & (self.value(s).abs() <= lim))
+        } else {
+            true
+        }
     }
 
-    fn node(&self, i: i64, j: i64, k: i64) -> f32 {
-        let g = self.grid.dims.map(|x| x as i64);
-        let c = [
-            i.clamp(0, g[0] - 1),
-            j.clamp(0, g[1] - 1),
-            k.clamp(0, g[2] - 1),
-        ];
-        let p = self.pad as i64;
-        let d = self.vol.dims.map(|x| x as i64);
-        let v = [c[0] - p, c[1] - p, c[2] - p];
-        if (0..3).all(|a| v[a] >= 0 && v[a] < d[a]) {
-            self.rel(
-                self.vol
-                    .get_f32(v[0] as usize, v[1] as usize, v[2] as usize),
-            )
+    #[inline]
+    fn rel(&self, i: usize, j: usize, k: usize) -> f32 {
+        let p = self.pad;
+        let [nx, ny, nz] = self.size;
+        let (i, j, k) = (i.wrapping_sub(p), j.wrapping_sub(p), k.wrapping_sub(p));
+        if i < nx && j < ny && k < nz {
+            self.rel_of(self.value(self.data[i + nx * (j + ny * k)]))
         } else {
             self.pad_value
         }
@@ -247,12 +291,15 @@ impl BrickSource for VolumeSource<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::extract::extract;
     use crate::sample::DenseSource;
+    use glam::Vec3;
 
-    /// The brick-by-brick volume source (fast path for whole bricks, slow path at the edges
-    /// and with padding) gives exactly the mesh of a dense array of the same values.
+    /// A volume in its stored type (with and without a rescale, inside above or below, with
+    /// and without padding, a level between samples and one exactly on them) gives exactly
+    /// the mesh of a dense array of the same values relative to the level.
     #[test]
-    fn volume_source_matches_a_dense_array() {
+    fn volume_nodes_match_a_dense_array() {
         let dims = [29usize, 34, 21];
         let n = dims[0] * dims[1] * dims[2];
         let f = |i: usize| {
@@ -264,47 +311,104 @@ mod tests {
             let p = Vec3::new(x as f32 - 14.0, y as f32 - 16.5, z as f32 - 10.0);
             (p.length() - 8.0) * 100.0 + 37.0 * ((x * 7 + y * 3 + z) % 5) as f32
         };
-        let vol = Volume::new(dims, (0..n).map(|i| f(i) as i16).collect::<Vec<i16>>()).unwrap();
-        let iso = 150.0;
-        for close in [false, true] {
-            let opts = VolumeOptions {
-                extract: ExtractOptions {
-                    normals: NormalMode::None,
-                    ..Default::default()
-                },
-                close,
-                ..Default::default()
-            };
-            let a = extract_volume(&vol, iso, &opts).unwrap();
-            let pad = close as usize;
-            let pd = dims.map(|d| d + 2 * pad);
-            let (lo, hi) = vol.value_range();
-            let big = (((hi - iso).abs().max((lo - iso).abs()) + 1.0) * 1e3) as f32;
-            let mut vals = vec![big; pd[0] * pd[1] * pd[2]];
-            for k in 0..dims[2] {
-                for j in 0..dims[1] {
-                    for i in 0..dims[0] {
-                        let v = vol.get(i, j, k);
-                        vals[(i + pad) + pd[0] * ((j + pad) + pd[1] * (k + pad))] =
-                            (iso - v) as f32;
+        let stored: Vec<i16> = (0..n).map(|i| f(i) as i16).collect();
+        let floats: Vec<f32> = (0..n).map(|i| f(i) * 0.01 + 0.3).collect();
+        let cases = [
+            (
+                Volume::new(dims, stored.clone()).unwrap(),
+                150.0,
+                Inside::Above,
+            ),
+            (
+                Volume::new(dims, stored.clone()).unwrap(),
+                148.0,
+                Inside::Below,
+            ),
+            (
+                Volume::new(dims, stored.clone())
+                    .unwrap()
+                    .with_rescale(0.5, -1024.0),
+                -950.25,
+                Inside::Above,
+            ),
+            (
+                Volume::new(dims, floats.clone()).unwrap(),
+                1.8,
+                Inside::Above,
+            ),
+            (
+                Volume::new(dims, floats.clone()).unwrap(),
+                f64::from(floats[n / 2]) + 1e-12,
+                Inside::Below,
+            ),
+        ];
+        for (c, (vol, iso, inside)) in cases.iter().enumerate() {
+            let iso = *iso;
+            for close in [false, true] {
+                let opts = VolumeOptions {
+                    extract: ExtractOptions {
+                        normals: NormalMode::None,
+                        ..Default::default()
+                    },
+                    close,
+                    inside: *inside,
+                };
+                let a = extract_volume(vol, iso, &opts).unwrap();
+                let sign = if *inside == Inside::Above { 1.0 } else { -1.0 };
+                let pad = close as usize;
+                let pd = dims.map(|d| d + 2 * pad);
+                let (lo, hi) = vol.value_range();
+                let big = (((hi - iso).abs().max((lo - iso).abs()) + 1.0) * 1e3) as f32;
+                let mut vals = vec![big; pd[0] * pd[1] * pd[2]];
+                for k in 0..dims[2] {
+                    for j in 0..dims[1] {
+                        for i in 0..dims[0] {
+                            let v = vol.get_f32(i, j, k) as f64;
+                            vals[(i + pad) + pd[0] * ((j + pad) + pd[1] * (k + pad))] =
+                                (sign * (iso - v)) as f32;
+                        }
+                    }
+                }
+                let grid = Grid3 {
+                    origin: Vec3::splat(-(pad as f32)),
+                    spacing: Vec3::ONE,
+                    dims: pd.map(|d| d as u32),
+                };
+                let src = DenseSource::new(grid, &vals).unwrap();
+                let (b, _) = extract(&src, &opts.extract).unwrap();
+                assert!(!a.triangles.is_empty(), "case {c} close {close}");
+                assert_eq!(a.triangles, b.triangles, "case {c} close {close}");
+                assert_eq!(a.positions.len(), b.positions.len());
+                for (p, q) in a.positions.iter().zip(&b.positions) {
+                    for x in 0..3 {
+                        assert!((p[x] - q[x]).abs() < 1e-4, "case {c}: {p:?} vs {q:?}");
                     }
                 }
             }
-            let grid = Grid3 {
-                origin: Vec3::splat(-(pad as f32)),
-                spacing: Vec3::ONE,
-                dims: pd.map(|d| d as u32),
-            };
-            let src = DenseSource::new(grid, &vals).unwrap();
-            let (b, _) = extract(&src, &opts.extract).unwrap();
-            assert_eq!(a.triangles, b.triangles, "close {close}");
-            assert_eq!(a.positions.len(), b.positions.len());
-            for (p, q) in a.positions.iter().zip(&b.positions) {
-                for c in 0..3 {
-                    assert!((p[c] - q[c]).abs() < 1e-4, "close {close}: {p:?} vs {q:?}");
+        }
+    }
+
+    /// The exact inside test of stored values agrees with the sign of the relative value,
+    /// around levels that are and are not 32-bit floats.
+    #[test]
+    fn thresholds_split_exactly() {
+        let vol = Volume::new([2, 2, 2], vec![0f32; 8]).unwrap();
+        for iso in [0.5, 0.1, 1e-30, -3.0e7 + 0.25, 1.0 + 1e-12, -0.0] {
+            for sign in [1.0, -1.0] {
+                let data = [0f32; 8];
+                let n = VolumeNodes::new(&data[..], &vol, [2, 2, 2], 0, sign, iso, 1.0, 1e30);
+                let mut v = (iso as f32) - 4.0 * (iso as f32).abs().max(1e-30) * f32::EPSILON;
+                for _ in 0..16 {
+                    let inside = n.rel_of(v) < 0.0;
+                    let by_threshold = if sign > 0.0 {
+                        v > n.threshold
+                    } else {
+                        v < n.threshold
+                    };
+                    assert_eq!(inside, by_threshold, "iso {iso} sign {sign} v {v}");
+                    v = next_up(v);
                 }
             }
-            assert!(!a.triangles.is_empty());
         }
     }
 }

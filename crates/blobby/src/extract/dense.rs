@@ -1,0 +1,974 @@
+//! Extraction from dense node arrays, in passes over rows of nodes, in the manner of Flying
+//! Edges (Schroeder, Maynard and Geveci, 2015):
+//!
+//! 1. **Classify.** Every node row becomes a bit set (bit `i` set when node `i` is inside),
+//!    one bit per node, read straight from the source's own storage.
+//! 2. **Count.** For each node row, the crossed x, y and z edges starting on it are counted
+//!    from the bit sets (xor and popcount); for each cell row, the triangles and added
+//!    vertices of its crossed cells. Prefix sums give every row its first vertex and every
+//!    slab its first triangle, so the mesh is allocated once, at its exact size.
+//! 3. **Generate.** Each slab writes its vertices (one per crossed grid edge, in row order:
+//!    x edges, then y, then z) and triangles into its own part of the output. A cell finds the
+//!    vertex of each of its edges by rank (the popcount of the crossed edges before it in the
+//!    edge's row): no map from edges to vertices, no merge, no locks.
+//!
+//! Cells use the same rule as everywhere else ([`super::cell`]): the triangulations that the
+//! faces alone decide are cached by sign configuration and face decisions; the rest (interior
+//! tests) are derived in full. Work is split into slabs of [`SLAB`] node layers, a number that
+//! does not depend on the threads, and written in slab order: the output is the same bytes with
+//! one thread or many.
+
+use super::cell::{CROSSED_EDGES, CellPolygons, CellRule, centre};
+use super::{ExtractError, ExtractOptions, ExtractStats, Method, NormalMode};
+use crate::grid::{EDGES, Grid3, GridError, human_bytes};
+use crate::mesh::Mesh;
+use glam::{DMat3, DVec3, Vec3};
+use rayon::prelude::*;
+use std::cell::RefCell;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::Instant;
+
+/// Node layers per slab, the unit of parallel work.
+const SLAB: usize = 4;
+
+/// A dense grid of node values, relative to the iso level (negative inside).
+pub(crate) trait Nodes: Sync {
+    /// Nodes per axis.
+    fn dims(&self) -> [usize; 3];
+    /// Writes the inside bits of node row `(j, k)` into `out` (`dims[0].div_ceil(64)` words,
+    /// bits past the row's end clear); false when a value cannot be meshed (not finite, or
+    /// beyond what 32-bit floats hold).
+    fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool;
+    /// The value of node `(i, j, k)` (inside the grid), relative to the level. Its sign must
+    /// agree with [`Nodes::classify`]: negative exactly where the bit is set.
+    fn rel(&self, i: usize, j: usize, k: usize) -> f32;
+}
+
+/// Why [`extract_nodes`] stopped.
+pub(crate) enum DenseError {
+    /// An extraction error.
+    Extract(ExtractError),
+    /// [`Nodes::classify`] found a value that cannot be meshed.
+    BadValue,
+}
+
+impl From<ExtractError> for DenseError {
+    fn from(e: ExtractError) -> Self {
+        DenseError::Extract(e)
+    }
+}
+
+/// Packs the inside flags of up to 64 values into bits (bit `b` for `vals[b]`).
+#[inline]
+pub(crate) fn pack64<T: Copy>(vals: &[T], inside: impl Fn(T) -> bool) -> u64 {
+    let mut bytes = [0u8; 64];
+    for (b, &v) in bytes.iter_mut().zip(vals) {
+        *b = inside(v) as u8;
+    }
+    let mut m = 0u64;
+    for (c, ch) in bytes.chunks_exact(8).enumerate() {
+        let x = u64::from_le_bytes([ch[0], ch[1], ch[2], ch[3], ch[4], ch[5], ch[6], ch[7]]);
+        // Gathers the low bit of each byte into the top byte (no carries: the products'
+        // exponents are distinct).
+        m |= (x.wrapping_mul(0x0102_0408_1020_4080) >> 56) << (8 * c);
+    }
+    m
+}
+
+/// Inside bits of a row of values, starting at bit `offset` (0 or 1) of `out`.
+#[inline]
+pub(crate) fn pack_row<T: Copy>(
+    row: &[T],
+    offset: usize,
+    out: &mut [u64],
+    inside: impl Fn(T) -> bool + Copy,
+) {
+    for (w, chunk) in row.chunks(64).enumerate() {
+        let m = pack64(chunk, inside);
+        if offset == 0 {
+            out[w] = m;
+        } else {
+            out[w] |= m << offset;
+            if let Some(next) = out.get_mut(w + 1) {
+                *next |= m >> (64 - offset);
+            }
+        }
+    }
+}
+
+/// Values already relative to the level, x fastest.
+pub(crate) struct RelNodes<'a> {
+    pub(crate) dims: [usize; 3],
+    pub(crate) values: &'a [f32],
+}
+
+impl Nodes for RelNodes<'_> {
+    fn dims(&self) -> [usize; 3] {
+        self.dims
+    }
+
+    fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool {
+        let nx = self.dims[0];
+        let row = &self.values[(j + self.dims[1] * k) * nx..][..nx];
+        pack_row(row, 0, out, |v| v < 0.0);
+        true
+    }
+
+    #[inline]
+    fn rel(&self, i: usize, j: usize, k: usize) -> f32 {
+        self.values[i + self.dims[0] * (j + self.dims[1] * k)]
+    }
+}
+
+/// One of the 8 edge rows a cell row touches: x edges of its four node rows, y edges of the
+/// rows at `dj = 0`, z edges of the rows at `dk = 0`.
+const STREAM_ROW: [usize; 8] = [0, 1, 2, 3, 0, 2, 0, 1]; // node row: 0 (j,k) 1 (j+1,k) 2 (j,k+1) 3 (j+1,k+1)
+const STREAM_AXIS: [usize; 8] = [0, 0, 0, 0, 1, 1, 2, 2];
+
+/// For each cell edge, its stream and its offset along x (0 or 1).
+const EDGE_STREAM: [(usize, usize); 12] = {
+    let mut out = [(0, 0); 12];
+    let mut e = 0;
+    while e < 12 {
+        let c = crate::grid::CORNERS[EDGES[e][0]];
+        let axis = crate::grid::EDGE_AXIS[e];
+        let row = (c[1] + 2 * c[2]) as usize;
+        let mut s = 0;
+        while s < 8 {
+            if STREAM_ROW[s] == row && STREAM_AXIS[s] == axis {
+                break;
+            }
+            s += 1;
+        }
+        assert!(s < 8, "an edge outside the streams");
+        out[e] = (s, c[0] as usize);
+        e += 1;
+    }
+    out
+};
+
+/// The corners of a cell as (node row, x offset), in [`crate::grid::CORNERS`] order.
+const CORNER_ROW: [(usize, usize); 8] = {
+    let mut out = [(0, 0); 8];
+    let mut c = 0;
+    while c < 8 {
+        let o = crate::grid::CORNERS[c];
+        out[c] = ((o[1] + 2 * o[2]) as usize, o[0] as usize);
+        c += 1;
+    }
+    out
+};
+
+thread_local! {
+    static CELL: RefCell<CellPolygons> = RefCell::new(CellPolygons::default());
+}
+
+/// The shared state of one extraction.
+struct Ctx<'a, N: Nodes> {
+    nodes: &'a N,
+    dims: [usize; 3],
+    /// Words per node row.
+    words: usize,
+    bits: Vec<u64>,
+    /// Per node row: 0 all outside, 1 all inside, 2 both.
+    state: Vec<u8>,
+    rule: CellRule,
+}
+
+/// Crossed-edge counts of one node row: x, y, z.
+type RowCounts = [u32; 3];
+
+impl<N: Nodes> Ctx<'_, N> {
+    #[inline]
+    fn row(&self, j: usize, k: usize) -> &[u64] {
+        let r = j + self.dims[1] * k;
+        &self.bits[r * self.words..][..self.words]
+    }
+
+    #[inline]
+    fn bit(row: &[u64], i: usize) -> u8 {
+        ((row[i / 64] >> (i % 64)) & 1) as u8
+    }
+
+    /// Whether the four node rows of cell row `(j, k)` hold both signs.
+    #[inline]
+    fn cell_row_mixed(&self, j: usize, k: usize) -> bool {
+        let ny = self.dims[1];
+        let r = j + ny * k;
+        let s = [
+            self.state[r],
+            self.state[r + 1],
+            self.state[r + ny],
+            self.state[r + ny + 1],
+        ];
+        !(s[0] != 2 && s.iter().all(|&x| x == s[0]))
+    }
+
+    /// The x-edge crossings of a node row, word `w` (edges past the row's last node clear).
+    #[inline]
+    fn x_edges(&self, row: &[u64], w: usize) -> u64 {
+        let next = row.get(w + 1).map_or(0, |&n| n << 63);
+        let m = row[w] ^ ((row[w] >> 1) | next);
+        let nx = self.dims[0];
+        let last = nx - 1; // edges 0..nx-1
+        let lo = w * 64;
+        if last >= lo + 64 {
+            m
+        } else if last <= lo {
+            0
+        } else {
+            m & ((1u64 << (last - lo)) - 1)
+        }
+    }
+
+    /// Crossed-edge counts of node row `(j, k)`.
+    fn row_counts(&self, j: usize, k: usize) -> RowCounts {
+        let [_, ny, nz] = self.dims;
+        let r = j + ny * k;
+        let b = self.row(j, k);
+        let mut c = [0u32; 3];
+        if self.state[r] == 2 {
+            for w in 0..self.words {
+                c[0] += self.x_edges(b, w).count_ones();
+            }
+        }
+        if j + 1 < ny && (self.state[r] == 2 || self.state[r] != self.state[r + 1]) {
+            let b1 = self.row(j + 1, k);
+            c[1] = b.iter().zip(b1).map(|(a, b)| (a ^ b).count_ones()).sum();
+        }
+        if k + 1 < nz && (self.state[r] == 2 || self.state[r] != self.state[r + ny]) {
+            let b1 = self.row(j, k + 1);
+            c[2] = b.iter().zip(b1).map(|(a, b)| (a ^ b).count_ones()).sum();
+        }
+        c
+    }
+
+    /// The corner values of cell `(i, j, k)`.
+    #[inline]
+    fn corner_values(&self, i: usize, j: usize, k: usize) -> [f32; 8] {
+        std::array::from_fn(|c| {
+            let o = crate::grid::CORNERS[c];
+            self.nodes
+                .rel(i + o[0] as usize, j + o[1] as usize, k + o[2] as usize)
+        })
+    }
+
+    /// Visits the crossed cells of cell row `(j, k)` in order of `i` ([`Visit::Cell`]), each
+    /// word of the row first ([`Visit::Word`]).
+    #[inline]
+    fn cells_of_row(&self, j: usize, k: usize, mut f: impl FnMut(Visit<'_>)) {
+        let rows = [
+            self.row(j, k),
+            self.row(j + 1, k),
+            self.row(j, k + 1),
+            self.row(j + 1, k + 1),
+        ];
+        let ncells = self.dims[0] - 1;
+        for w in 0..self.words {
+            let lo = w * 64;
+            if lo >= ncells {
+                break;
+            }
+            let at = |r: &[u64]| {
+                let next = r.get(w + 1).map_or(0, |&n| n << 63);
+                (r[w], (r[w] >> 1) | next)
+            };
+            let (a0, a1) = at(rows[0]);
+            let (b0, b1) = at(rows[1]);
+            let (c0, c1) = at(rows[2]);
+            let (d0, d1) = at(rows[3]);
+            let any = a0 | a1 | b0 | b1 | c0 | c1 | d0 | d1;
+            let all = a0 & a1 & b0 & b1 & c0 & c1 & d0 & d1;
+            let mut active = any & !all;
+            if ncells < lo + 64 {
+                active &= (1u64 << (ncells - lo)) - 1;
+            }
+            // Told of every word, even one without crossed cells (its first node's y and z
+            // edges may belong to the previous word's last cell), so that ranks stay right.
+            f(Visit::Word(w, rows));
+            while active != 0 {
+                let b = active.trailing_zeros() as usize;
+                active &= active - 1;
+                let i = lo + b;
+                let mut config = 0u8;
+                for (c, &(r, dx)) in CORNER_ROW.iter().enumerate() {
+                    config |= Self::bit(rows[r], i + dx) << c;
+                }
+                f(Visit::Cell(i, config));
+            }
+        }
+    }
+}
+
+/// What [`Ctx::cells_of_row`] reports.
+enum Visit<'r> {
+    /// A word of 64 cells begins, with the cell row's four node rows.
+    Word(usize, [&'r [u64]; 4]),
+    /// A crossed cell and its sign configuration.
+    Cell(usize, u8),
+}
+
+/// Where the nodes lie: world position `origin + axes * (i, j, k)`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Frame {
+    pub(crate) origin: DVec3,
+    /// Columns: the world step of one node along each index axis.
+    pub(crate) axes: DMat3,
+}
+
+impl Frame {
+    /// The frame of an axis-aligned grid.
+    pub(crate) fn of_grid(grid: &Grid3) -> Frame {
+        Frame {
+            origin: grid.origin.as_dvec3(),
+            axes: DMat3::from_diagonal(grid.spacing.as_dvec3()),
+        }
+    }
+
+    #[inline]
+    fn world(&self, p: DVec3) -> [f32; 3] {
+        (self.origin + self.axes * p).as_vec3().to_array()
+    }
+}
+
+/// Per-slab results of the counting pass.
+#[derive(Clone, Copy, Default)]
+struct SlabCount {
+    tris: u64,
+    extra: u64,
+    cells: u64,
+    rows_vertices: u64,
+}
+
+/// Extracts the zero set of `nodes`, placed by `frame` (a mirrored frame keeps triangles
+/// outward; normals are transformed by the inverse transpose).
+pub(crate) fn extract_nodes<N: Nodes>(
+    nodes: &N,
+    frame: &Frame,
+    opts: &ExtractOptions,
+) -> Result<(Mesh, ExtractStats), DenseError> {
+    let dims = nodes.dims();
+    let [nx, ny, nz] = dims;
+    let flip = frame.axes.determinant() < 0.0;
+    let normal_map = frame.axes.inverse().transpose();
+    let rule = match opts.method {
+        Method::Mc33 => CellRule::Mc33,
+        Method::Classic => CellRule::Classic,
+    };
+    let words = nx.div_ceil(64);
+    let nrows = ny * nz;
+    // Bits, row states, counts and bases, before anything is allocated.
+    let book = nrows as f64 * (words as f64 * 8.0 + 1.0 + 12.0 + 8.0);
+    if book > opts.memory_limit as f64 {
+        return Err(ExtractError::Grid(GridError::TooLarge {
+            dims: dims.map(|d| d as u64),
+            needed: human_bytes(book),
+            limit: human_bytes(opts.memory_limit as f64),
+        })
+        .into());
+    }
+    let cancelled = || {
+        opts.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    };
+    let layer_words = ny * words;
+
+    // Pass 1: classify.
+    let sample_ns = AtomicU64::new(0);
+    let bad = AtomicBool::new(false);
+    let mut bits = vec![0u64; nrows * words];
+    let mut state = vec![0u8; nrows];
+    bits.par_chunks_mut(layer_words)
+        .zip(state.par_chunks_mut(ny))
+        .enumerate()
+        .for_each(|(k, (b, st))| {
+            let t = Instant::now();
+            let full_last = if nx % 64 == 0 {
+                u64::MAX
+            } else {
+                (1u64 << (nx % 64)) - 1
+            };
+            for j in 0..ny {
+                let row = &mut b[j * words..][..words];
+                if !nodes.classify(j, k, row) {
+                    bad.store(true, Ordering::Relaxed);
+                }
+                let none = row.iter().all(|&w| w == 0);
+                let all =
+                    row[..words - 1].iter().all(|&w| w == u64::MAX) && row[words - 1] == full_last;
+                st[j] = if none {
+                    0
+                } else if all {
+                    1
+                } else {
+                    2
+                };
+            }
+            sample_ns.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        });
+    if bad.load(Ordering::Relaxed) {
+        return Err(DenseError::BadValue);
+    }
+    if cancelled() {
+        return Err(ExtractError::Cancelled.into());
+    }
+    let ctx = Ctx {
+        nodes,
+        dims,
+        words,
+        bits,
+        state,
+        rule,
+    };
+
+    // Pass 2: count.
+    let poly_ns = AtomicU64::new(0);
+    let mut counts: Vec<RowCounts> = vec![[0; 3]; nrows];
+    let slab_rows = ny * SLAB;
+    let slab_counts: Vec<SlabCount> = counts
+        .par_chunks_mut(slab_rows)
+        .enumerate()
+        .map(|(s, cnt)| {
+            let t = Instant::now();
+            let mut sc = SlabCount::default();
+            if cancelled() {
+                return sc;
+            }
+            let k0 = s * SLAB;
+            let k1 = (k0 + SLAB).min(nz);
+            for k in k0..k1 {
+                for j in 0..ny {
+                    let c = ctx.row_counts(j, k);
+                    sc.rows_vertices += (c[0] + c[1] + c[2]) as u64;
+                    cnt[(k - k0) * ny + j] = c;
+                }
+            }
+            CELL.with(|cell| {
+                let mut cell = cell.borrow_mut();
+                for k in k0..k1.min(nz - 1) {
+                    for j in 0..ny - 1 {
+                        if !ctx.cell_row_mixed(j, k) {
+                            continue;
+                        }
+                        ctx.cells_of_row(j, k, |visit| {
+                            if let Visit::Cell(i, config) = visit {
+                                sc.cells += 1;
+                                let (nt, ne) = match cell.cached(
+                                    config,
+                                    || ctx.corner_values(i, j, k),
+                                    rule,
+                                ) {
+                                    Ok(c) => (c.tris.len(), c.extra.len()),
+                                    Err(v) => {
+                                        let v = v.unwrap_or_else(|| ctx.corner_values(i, j, k));
+                                        let nt = cell.build(&v, rule);
+                                        (nt, cell.extra.len())
+                                    }
+                                };
+                                sc.tris += nt as u64;
+                                sc.extra += ne as u64;
+                            }
+                        });
+                    }
+                }
+            });
+            poly_ns.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            sc
+        })
+        .collect();
+    if cancelled() {
+        return Err(ExtractError::Cancelled.into());
+    }
+    let edge_vertices: u64 = slab_counts.iter().map(|s| s.rows_vertices).sum();
+    let extra_vertices: u64 = slab_counts.iter().map(|s| s.extra).sum();
+    let triangles: u64 = slab_counts.iter().map(|s| s.tris).sum();
+    let vertices = edge_vertices + extra_vertices;
+    if vertices > u32::MAX as u64 {
+        return Err(ExtractError::TooManyVertices(vertices).into());
+    }
+    let with_normals = matches!(opts.normals, NormalMode::Gradient | NormalMode::Grid);
+    let per_vertex = if opts.normals == NormalMode::None {
+        12
+    } else {
+        24
+    };
+    let out_bytes = vertices as f64 * per_vertex as f64 + triangles as f64 * 12.0;
+    if out_bytes > opts.memory_limit as f64 {
+        return Err(ExtractError::OutputTooLarge {
+            triangles,
+            limit: human_bytes(opts.memory_limit as f64),
+        }
+        .into());
+    }
+    // Row bases: the first vertex of each node row.
+    let mut bases: Vec<u32> = Vec::with_capacity(nrows);
+    let mut acc = 0u32;
+    for c in &counts {
+        bases.push(acc);
+        acc += c[0] + c[1] + c[2];
+    }
+
+    // Pass 3: generate, each slab into its own part of the output.
+    let mut positions = vec![[0f32; 3]; vertices as usize];
+    let mut normals = if with_normals {
+        vec![[0f32; 3]; vertices as usize]
+    } else {
+        Vec::new()
+    };
+    let mut tris = vec![[0u32; 3]; triangles as usize];
+    let nslabs = slab_counts.len();
+    let (edge_pos, extra_pos) = positions.split_at_mut(edge_vertices as usize);
+    let (edge_nrm, extra_nrm) = if with_normals {
+        normals.split_at_mut(edge_vertices as usize)
+    } else {
+        (&mut [][..], &mut [][..])
+    };
+    let mut parts = Vec::with_capacity(nslabs);
+    {
+        let (mut ep, mut xp, mut en, mut xn, mut tr) =
+            (edge_pos, extra_pos, edge_nrm, extra_nrm, &mut tris[..]);
+        let mut xbase = edge_vertices as u32;
+        for sc in &slab_counts {
+            let (a, rest) = ep.split_at_mut(sc.rows_vertices as usize);
+            ep = rest;
+            let (b, rest) = xp.split_at_mut(sc.extra as usize);
+            xp = rest;
+            let nv = if with_normals {
+                sc.rows_vertices as usize
+            } else {
+                0
+            };
+            let (c, rest) = en.split_at_mut(nv);
+            en = rest;
+            let nx_ = if with_normals { sc.extra as usize } else { 0 };
+            let (d, rest) = xn.split_at_mut(nx_);
+            xn = rest;
+            let (t, rest) = tr.split_at_mut(sc.tris as usize);
+            tr = rest;
+            parts.push((a, b, c, d, t, xbase));
+            xbase += sc.extra as u32;
+        }
+    }
+    let done = AtomicU64::new(0);
+    let crossings: u64 = parts
+        .into_par_iter()
+        .enumerate()
+        .map(|(s, (epos, xpos, enrm, _xnrm, tri, xbase))| {
+            if cancelled() {
+                return 0;
+            }
+            let t0 = Instant::now();
+            let k0 = s * SLAB;
+            let k1 = (k0 + SLAB).min(nz);
+            let first_vertex = bases[k0 * ny];
+            let boundary = slab_vertices(
+                &ctx,
+                frame,
+                &normal_map,
+                k0..k1,
+                &counts,
+                epos,
+                enrm,
+                with_normals,
+                first_vertex,
+                &bases,
+            );
+            slab_cells(&ctx, frame, flip, k0..k1, &counts, &bases, tri, xpos, xbase);
+            poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+            if let Some(p) = &opts.progress {
+                p(d, nslabs as u64);
+            }
+            boundary
+        })
+        .sum();
+    if cancelled() {
+        return Err(ExtractError::Cancelled.into());
+    }
+    let mut mesh = Mesh::new();
+    mesh.positions = positions;
+    mesh.triangles = tris;
+    let t_normals = Instant::now();
+    match opts.normals {
+        NormalMode::None => {}
+        NormalMode::Faces => crate::mesh::face_normals_into(&mut mesh),
+        _ => {
+            super::fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
+            mesh.normals = normals;
+        }
+    }
+    let stats = ExtractStats {
+        cells: ((nx - 1) * (ny - 1) * (nz - 1)) as u64,
+        active_bricks: 0,
+        evaluated: (nx * ny * nz) as u64,
+        surface_cells: slab_counts.iter().map(|s| s.cells).sum(),
+        sample_seconds: sample_ns.load(Ordering::Relaxed) as f64 * 1e-9,
+        polygonize_seconds: poly_ns.load(Ordering::Relaxed) as f64 * 1e-9,
+        merge_seconds: 0.0,
+        normals_seconds: t_normals.elapsed().as_secs_f64(),
+        boundary_crossings: crossings,
+    };
+    Ok((mesh, stats))
+}
+
+/// Writes the vertices of the crossed edges starting on the node rows of layers `layers`;
+/// returns how many lie on the grid's outer faces.
+#[allow(clippy::too_many_arguments)]
+fn slab_vertices<N: Nodes>(
+    ctx: &Ctx<'_, N>,
+    frame: &Frame,
+    normal_map: &DMat3,
+    layers: std::ops::Range<usize>,
+    counts: &[RowCounts],
+    pos: &mut [[f32; 3]],
+    nrm: &mut [[f32; 3]],
+    with_normals: bool,
+    first_vertex: u32,
+    bases: &[u32],
+) -> u64 {
+    let [nx, ny, nz] = ctx.dims;
+    let mut boundary = 0u64;
+    for k in layers {
+        for j in 0..ny {
+            let r = j + ny * k;
+            let c = counts[r];
+            if c == [0; 3] {
+                continue;
+            }
+            let mut at = (bases[r] - first_vertex) as usize;
+            let b = ctx.row(j, k);
+            for axis in 0..3 {
+                if c[axis] == 0 {
+                    continue;
+                }
+                let other = match axis {
+                    0 => None,
+                    1 => Some(ctx.row(j + 1, k)),
+                    _ => Some(ctx.row(j, k + 1)),
+                };
+                let on_face_row = match axis {
+                    0 => j == 0 || j + 1 == ny || k == 0 || k + 1 == nz,
+                    1 => k == 0 || k + 1 == nz,
+                    _ => j == 0 || j + 1 == ny,
+                };
+                for w in 0..ctx.words {
+                    let mut m = match other {
+                        None => ctx.x_edges(b, w),
+                        Some(o) => b[w] ^ o[w],
+                    };
+                    while m != 0 {
+                        let i = w * 64 + m.trailing_zeros() as usize;
+                        m &= m - 1;
+                        let lo = [i, j, k];
+                        let mut hi = lo;
+                        hi[axis] += 1;
+                        let va = ctx.nodes.rel(lo[0], lo[1], lo[2]) as f64;
+                        let vb = ctx.nodes.rel(hi[0], hi[1], hi[2]) as f64;
+                        let t = ((va / (va - vb)) as f32)
+                            .clamp(super::cell::TIE_OFFSET, 1.0 - super::cell::TIE_OFFSET);
+                        let mut p = DVec3::new(i as f64, j as f64, k as f64);
+                        p[axis] += t as f64;
+                        pos[at] = frame.world(p);
+                        if with_normals {
+                            nrm[at] = grid_normal(ctx, normal_map, lo, hi, t).to_array();
+                        }
+                        if on_face_row || (axis != 0 && (i == 0 || i + 1 == nx)) {
+                            boundary += 1;
+                        }
+                        at += 1;
+                    }
+                }
+            }
+        }
+    }
+    boundary
+}
+
+/// Central differences at nodes `lo` and `hi`, interpolated at `t` and taken to world
+/// space by `normal_map` (zero where they vanish).
+fn grid_normal<N: Nodes>(
+    ctx: &Ctx<'_, N>,
+    normal_map: &DMat3,
+    lo: [usize; 3],
+    hi: [usize; 3],
+    t: f32,
+) -> Vec3 {
+    let d = ctx.dims;
+    let cd = |g: [usize; 3]| {
+        let mut v = Vec3::ZERO;
+        for a in 0..3 {
+            let mut p = g;
+            let mut m = g;
+            p[a] = (g[a] + 1).min(d[a] - 1);
+            m[a] = g[a].saturating_sub(1);
+            v[a] = (ctx.nodes.rel(p[0], p[1], p[2]) - ctx.nodes.rel(m[0], m[1], m[2])) * 0.5;
+        }
+        v
+    };
+    let g = cd(lo) * (1.0 - t) + cd(hi) * t;
+    (*normal_map * g.as_dvec3()).as_vec3().normalize_or_zero()
+}
+
+/// Writes the triangles (and added vertices) of the crossed cells of cell layers in
+/// `layers`.
+#[allow(clippy::too_many_arguments)]
+fn slab_cells<N: Nodes>(
+    ctx: &Ctx<'_, N>,
+    frame: &Frame,
+    flip: bool,
+    layers: std::ops::Range<usize>,
+    counts: &[RowCounts],
+    bases: &[u32],
+    tri: &mut [[u32; 3]],
+    xpos: &mut [[f32; 3]],
+    xbase: u32,
+) {
+    let [_, ny, nz] = ctx.dims;
+    let rule = ctx.rule;
+    let mut nt = 0usize;
+    let mut nx_ = 0usize;
+    CELL.with(|cell| {
+        let mut cell = cell.borrow_mut();
+        for k in layers.start..layers.end.min(nz - 1) {
+            for j in 0..ny - 1 {
+                if !ctx.cell_row_mixed(j, k) {
+                    continue;
+                }
+                let r = [
+                    j + ny * k,
+                    j + 1 + ny * k,
+                    j + ny * (k + 1),
+                    j + 1 + ny * (k + 1),
+                ];
+                // First vertex of each stream's edges.
+                let sbase: [u32; 8] = std::array::from_fn(|s| {
+                    let row = r[STREAM_ROW[s]];
+                    let c = counts[row];
+                    bases[row]
+                        + match STREAM_AXIS[s] {
+                            0 => 0,
+                            1 => c[0],
+                            _ => c[0] + c[1],
+                        }
+                });
+                // Per stream: crossed edges in the current word, and before it.
+                let mut masks = [0u64; 8];
+                let mut before = [0u32; 8];
+                let mut cur_w = usize::MAX;
+                ctx.cells_of_row(j, k, |visit| match visit {
+                    Visit::Word(w, rows) => {
+                        if cur_w != usize::MAX {
+                            for s in 0..8 {
+                                before[s] += masks[s].count_ones();
+                            }
+                        }
+                        cur_w = w;
+                        masks = [
+                            ctx.x_edges(rows[0], w),
+                            ctx.x_edges(rows[1], w),
+                            ctx.x_edges(rows[2], w),
+                            ctx.x_edges(rows[3], w),
+                            rows[0][w] ^ rows[1][w],
+                            rows[2][w] ^ rows[3][w],
+                            rows[0][w] ^ rows[2][w],
+                            rows[1][w] ^ rows[3][w],
+                        ];
+                    }
+                    Visit::Cell(i, config) => {
+                        let b = i % 64;
+                        let mut ids = [0u32; 12];
+                        let mut crossed = CROSSED_EDGES[config as usize];
+                        while crossed != 0 {
+                            let e = crossed.trailing_zeros() as usize;
+                            crossed &= crossed - 1;
+                            let (s, dx) = EDGE_STREAM[e];
+                            let upto = b + dx; // edges of the stream before position i + dx
+                            let below = if upto >= 64 {
+                                masks[s].count_ones()
+                            } else {
+                                (masks[s] & ((1u64 << upto) - 1)).count_ones()
+                            };
+                            ids[e] = sbase[s] + before[s] + below;
+                        }
+                        let first_extra = xbase + nx_ as u32;
+                        let mut emit = |local: &[[u8; 3]]| {
+                            for t in local {
+                                let mut g = t.map(|x| {
+                                    if x < 12 {
+                                        ids[x as usize]
+                                    } else {
+                                        first_extra + (x as u32 - 12)
+                                    }
+                                });
+                                if flip {
+                                    g.swap(1, 2);
+                                }
+                                tri[nt] = g;
+                                nt += 1;
+                            }
+                        };
+                        let origin = DVec3::new(i as f64, j as f64, k as f64);
+                        match cell.cached(config, || ctx.corner_values(i, j, k), rule) {
+                            Ok(c) => {
+                                emit(&c.tris);
+                                if !c.extra.is_empty() {
+                                    let v = ctx.corner_values(i, j, k);
+                                    for &mask in &c.extra {
+                                        let p = centre(&v, mask);
+                                        xpos[nx_] = frame.world(origin + p.as_dvec3());
+                                        nx_ += 1;
+                                    }
+                                }
+                            }
+                            Err(v) => {
+                                let v = v.unwrap_or_else(|| ctx.corner_values(i, j, k));
+                                cell.build(&v, rule);
+                                emit(&cell.tris);
+                                for p in &cell.extra {
+                                    xpos[nx_] = frame.world(origin + p.as_dvec3());
+                                    nx_ += 1;
+                                }
+                            }
+                        }
+                    }
+                });
+            }
+        }
+    });
+    debug_assert_eq!(nt, tri.len());
+    debug_assert_eq!(nx_, xpos.len());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{ExtractOptions, Method, NormalMode, extract};
+    use crate::grid::Grid3;
+    use crate::mesh::Mesh;
+    use crate::sample::{BrickFill, BrickSource, DenseSource};
+    use glam::Vec3;
+
+    /// A dense source seen only brick by brick (the brick extractor's path).
+    struct Bricks<'a>(DenseSource<'a>);
+
+    impl BrickSource for Bricks<'_> {
+        fn grid(&self) -> &Grid3 {
+            self.0.grid()
+        }
+        fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
+            self.0.fill(b, out)
+        }
+        fn node(&self, i: i64, j: i64, k: i64) -> f32 {
+            self.0.node(i, j, k)
+        }
+    }
+
+    /// Triangles as sorted position triples (each rotated to start at its smallest vertex),
+    /// so that meshes with different vertex orders compare equal when they are the same.
+    fn soup(m: &Mesh) -> Vec<[[u32; 3]; 3]> {
+        let mut out: Vec<[[u32; 3]; 3]> = m
+            .triangles
+            .iter()
+            .map(|t| {
+                let p = t.map(|v| m.positions[v as usize].map(f32::to_bits));
+                let r = (0..3).min_by_key(|&r| p[r]).unwrap_or(0);
+                [p[r], p[(r + 1) % 3], p[(r + 2) % 3]]
+            })
+            .collect();
+        out.sort_unstable();
+        out
+    }
+
+    struct Rng(u64);
+    impl Rng {
+        fn next(&mut self) -> f32 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        }
+    }
+
+    /// The row passes and the brick extractor make the same triangles at the same points,
+    /// for both rules, on grids that are and are not multiples of the brick and word sizes,
+    /// with ties and with surfaces cut by the grid's boundary.
+    #[test]
+    fn row_passes_equal_the_brick_extractor() {
+        let mut rng = Rng(5);
+        for (n, dims) in [
+            [9usize, 9, 9],
+            [17, 12, 10],
+            [65, 7, 9],
+            [70, 33, 18],
+            [128, 5, 6],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            for variant in 0..3 {
+                let c = Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32) * 0.5;
+                let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+                    .map(|x| {
+                        let p = Vec3::new(
+                            (x % dims[0]) as f32,
+                            ((x / dims[0]) % dims[1]) as f32,
+                            (x / (dims[0] * dims[1])) as f32,
+                        );
+                        match variant {
+                            // Noisy blobs.
+                            0 => (p - c).length() - 0.4 * c.min_element() + 1.5 * rng.next(),
+                            // Many exact ties.
+                            1 => (rng.next() * 2.0).round() * 0.5,
+                            // A slab through the whole grid (cut by the boundary).
+                            _ => p.x - c.x + 0.3 * rng.next(),
+                        }
+                    })
+                    .collect();
+                let grid = Grid3 {
+                    origin: Vec3::new(-1.0, 2.0, 0.5),
+                    spacing: Vec3::new(0.5, 0.25, 1.0),
+                    dims: dims.map(|d| d as u32),
+                };
+                for method in [Method::Mc33, Method::Classic] {
+                    let opts = ExtractOptions {
+                        method,
+                        normals: NormalMode::Grid,
+                        ..Default::default()
+                    };
+                    let src = DenseSource::new(grid, &values).unwrap();
+                    let (a, sa) = extract(&src, &opts).unwrap();
+                    let (b, sb) =
+                        extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &opts).unwrap();
+                    let what = format!("case {n} variant {variant} {method:?}");
+                    assert!(!a.triangles.is_empty(), "{what}");
+                    assert_eq!(a.positions.len(), b.positions.len(), "{what}");
+                    assert_eq!(soup(&a), soup(&b), "{what}");
+                    assert_eq!(sa.surface_cells, sb.surface_cells, "{what}");
+                    assert_eq!(
+                        sa.boundary_crossings > 0,
+                        sb.boundary_crossings > 0,
+                        "{what}"
+                    );
+                    // Normals: the same per position (to rounding: the face normals that
+                    // stand in at added vertices are summed in triangle order).
+                    let by_pos = |m: &Mesh| {
+                        let mut v: Vec<_> = m
+                            .positions
+                            .iter()
+                            .zip(&m.normals)
+                            .map(|(p, q)| (p.map(f32::to_bits), *q))
+                            .collect();
+                        v.sort_unstable_by_key(|x| (x.0, x.1.map(f32::to_bits)));
+                        v
+                    };
+                    for (x, y) in by_pos(&a).iter().zip(&by_pos(&b)) {
+                        assert_eq!(x.0, y.0, "{what}");
+                        let d = Vec3::from(x.1).distance(Vec3::from(y.1));
+                        assert!(d < 1e-5, "{what}: normals {:?} vs {:?}", x.1, y.1);
+                    }
+                }
+            }
+        }
+    }
+}
