@@ -134,21 +134,23 @@ def ball_scene(path, balls):
 
 
 def run_blobby(args, threads):
-    """Runs blobby; returns (extract seconds, triangles, peak RSS bytes)."""
+    """Runs blobby; returns (extract seconds, triangles, peak RSS bytes, vertices)."""
     out = os.path.join(CACHE, "out.ply")
     cmd = [BLOBBY, "mesh", *args, "--normals", "none", "--threads", str(threads), "--timings",
            "--quiet", "-o", out]
-    p = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
-    _, status, usage = os.wait4(p.pid, 0)
-    err = p.stderr.read()
-    if status != 0:
+    p = subprocess.run(cmd, stderr=subprocess.PIPE, text=True)
+    err = p.stderr
+    if p.returncode != 0:
         sys.exit(f"blobby failed: {' '.join(cmd)}\n{err}")
     timings = json.loads([line for line in err.splitlines() if line.startswith("{")][-1])
     with open(out, "rb") as f:
         head = f.read(4096).split(b"end_header")[0].decode("ascii", "replace")
-    tris = next(int(line.split()[2]) for line in head.splitlines()
-                if line.startswith("element face"))
-    return timings["extract"], tris, usage.ru_maxrss * 1024
+    counts = {line.split()[1]: int(line.split()[2]) for line in head.splitlines()
+              if line.startswith("element ")}
+    tris, verts = counts["face"], counts["vertex"]
+    # Peak resident memory as blobby itself reads it (VmHWM: since its exec, unlike the
+    # rusage of a child forked from this Python process).
+    return timings["extract"], tris, timings.get("peak_memory_bytes", 0), verts
 
 
 def read_bound(path, threads):
@@ -261,8 +263,8 @@ def main():
                     best[t] = s
                     rss = max(r[2] for r in runs)
                     if t == threads[-1]:
-                        vol_bytes = os.path.getsize(path)
-                        mesh = runs[0][1] * 12 + (runs[0][1] // 2 + 2) * 12
+                        vol_bytes = voxels * np.load(path, mmap_mode="r").dtype.itemsize
+                        mesh = runs[0][1] * 12 + runs[0][3] * 12  # positions + triangles
                         notes.append(f"{name}: peak resident memory {rss / 2**20:.0f} MiB = volume "
                                      f"{vol_bytes / 2**20:.0f} MiB + "
                                      f"{(rss - vol_bytes) / max(mesh, 1):.2f} x mesh "

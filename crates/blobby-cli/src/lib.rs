@@ -363,6 +363,9 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
     let written = write_outputs(&a.output, &meshes)?;
     timings.insert("write".into(), t.elapsed().as_secs_f64().into());
     timings.insert("total".into(), t0.elapsed().as_secs_f64().into());
+    if let Some(peak) = peak_memory() {
+        timings.insert("peak_memory_bytes".into(), peak.into());
+    }
     if a.timings {
         eprintln!("{}", serde_json::Value::Object(timings));
     }
@@ -630,6 +633,14 @@ fn mesh_volume(
     }
     timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
     Ok(out)
+}
+
+/// The process's peak resident memory so far (Linux: `VmHWM` of `/proc/self/status`).
+fn peak_memory() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
 }
 
 fn info_command(a: &InfoArgs) -> Result<()> {

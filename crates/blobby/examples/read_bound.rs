@@ -7,9 +7,21 @@ use blobby::volume::VolumeData;
 use rayon::prelude::*;
 use std::time::Instant;
 
-fn sum<T: Copy + Send + Sync + Into<f64>>(v: &[T]) -> f64 {
+/// A streaming sum with 16 independent f32 lanes per chunk (so that it vectorises and is
+/// bound by memory, not by the latency of one chain of additions).
+fn sum<T: Copy + Send + Sync>(v: &[T], f: impl Fn(T) -> f32 + Sync) -> f64 {
     v.par_chunks(1 << 16)
-        .map(|c| c.iter().fold(0.0f64, |a, &x| a + x.into()))
+        .map(|c| {
+            let mut acc = [0f32; 16];
+            let mut it = c.chunks_exact(16);
+            for ch in &mut it {
+                for (a, &x) in acc.iter_mut().zip(ch) {
+                    *a += f(x);
+                }
+            }
+            let tail: f32 = it.remainder().iter().map(|&x| f(x)).sum();
+            acc.iter().map(|&a| a as f64).sum::<f64>() + tail as f64
+        })
         .sum()
 }
 
@@ -36,11 +48,11 @@ fn main() {
     for _ in 0..reps {
         let t = Instant::now();
         check = pool.install(|| match data {
-            VolumeData::F32(v) => sum(v),
-            VolumeData::I16(v) => sum(v),
-            VolumeData::U16(v) => sum(v),
-            VolumeData::U8(v) => sum(v),
-            VolumeData::F64(v) => sum(v),
+            VolumeData::F32(v) => sum(v, |x| x),
+            VolumeData::I16(v) => sum(v, f32::from),
+            VolumeData::U16(v) => sum(v, f32::from),
+            VolumeData::U8(v) => sum(v, f32::from),
+            VolumeData::F64(v) => sum(v, |x| x as f32),
             _ => {
                 eprintln!("error: read_bound handles f32, f64, int16, uint16 and uint8 volumes");
                 std::process::exit(2)

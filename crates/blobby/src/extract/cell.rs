@@ -345,7 +345,7 @@ fn interior_partition(v: &[f64; 8]) -> Uf {
 /// The crossing of edge `e` (whose corners have opposite signs): its parameter from the
 /// edge's lower corner, kept [`TIE_OFFSET`] away from both corners, and its cell-local point.
 #[inline]
-fn crossing(vd: &[f64; 8], e: usize) -> (f32, Vec3) {
+pub(crate) fn crossing(vd: &[f64; 8], e: usize) -> (f32, Vec3) {
     let [a, b] = EDGES[e];
     let t = (vd[a] / (vd[a] - vd[b])) as f32;
     let t = t.clamp(TIE_OFFSET, 1.0 - TIE_OFFSET);

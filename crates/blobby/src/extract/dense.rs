@@ -29,7 +29,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Instant;
 
 /// Node layers per slab, the unit of parallel work.
-const SLAB: usize = 4;
+const SLAB: usize = 8;
 
 /// A dense grid of node values, relative to the iso level (negative inside).
 pub(crate) trait Nodes: Sync {
@@ -169,20 +169,27 @@ struct Ctx<'a, N: Nodes> {
     dims: [usize; 3],
     /// Words per node row.
     words: usize,
-    bits: Vec<u64>,
+    /// Inside bits of the rows that hold both signs, per slab, in row order.
+    slab_bits: Vec<Vec<u64>>,
+    /// Per node row: its place among its slab's rows with both signs.
+    offsets: Vec<u32>,
+    /// The bits of a row all outside and of a row all inside.
+    zeros: Vec<u64>,
+    ones: Vec<u64>,
     /// Per node row: 0 all outside, 1 all inside, 2 both.
     state: Vec<u8>,
     rule: CellRule,
 }
 
-/// Crossed-edge counts of one node row: x, y, z.
-type RowCounts = [u32; 3];
-
 impl<N: Nodes> Ctx<'_, N> {
     #[inline]
     fn row(&self, j: usize, k: usize) -> &[u64] {
         let r = j + self.dims[1] * k;
-        &self.bits[r * self.words..][..self.words]
+        match self.state[r] {
+            0 => &self.zeros,
+            1 => &self.ones,
+            _ => &self.slab_bits[k / SLAB][self.offsets[r] as usize * self.words..][..self.words],
+        }
     }
 
     #[inline]
@@ -204,43 +211,10 @@ impl<N: Nodes> Ctx<'_, N> {
         !(s[0] != 2 && s.iter().all(|&x| x == s[0]))
     }
 
-    /// The x-edge crossings of a node row, word `w` (edges past the row's last node clear).
+    /// The x-edge crossings of a node row, word `w`.
     #[inline]
     fn x_edges(&self, row: &[u64], w: usize) -> u64 {
-        let next = row.get(w + 1).map_or(0, |&n| n << 63);
-        let m = row[w] ^ ((row[w] >> 1) | next);
-        let nx = self.dims[0];
-        let last = nx - 1; // edges 0..nx-1
-        let lo = w * 64;
-        if last >= lo + 64 {
-            m
-        } else if last <= lo {
-            0
-        } else {
-            m & ((1u64 << (last - lo)) - 1)
-        }
-    }
-
-    /// Crossed-edge counts of node row `(j, k)`.
-    fn row_counts(&self, j: usize, k: usize) -> RowCounts {
-        let [_, ny, nz] = self.dims;
-        let r = j + ny * k;
-        let b = self.row(j, k);
-        let mut c = [0u32; 3];
-        if self.state[r] == 2 {
-            for w in 0..self.words {
-                c[0] += self.x_edges(b, w).count_ones();
-            }
-        }
-        if j + 1 < ny && (self.state[r] == 2 || self.state[r] != self.state[r + 1]) {
-            let b1 = self.row(j + 1, k);
-            c[1] = b.iter().zip(b1).map(|(a, b)| (a ^ b).count_ones()).sum();
-        }
-        if k + 1 < nz && (self.state[r] == 2 || self.state[r] != self.state[r + ny]) {
-            let b1 = self.row(j, k + 1);
-            c[2] = b.iter().zip(b1).map(|(a, b)| (a ^ b).count_ones()).sum();
-        }
-        c
+        x_edge_word(row, w, self.dims[0])
     }
 
     /// The corner values of cell `(i, j, k)`.
@@ -331,6 +305,39 @@ impl Frame {
     }
 }
 
+/// The crossing parameters of one slab's crossed edges, per axis, in vertex order (node rows
+/// in order, and along each row in order of `i`).
+#[derive(Default)]
+struct SlabEdges {
+    xs: Vec<f32>,
+    ys: Vec<f32>,
+    zs: Vec<f32>,
+}
+
+/// The crossing parameter of an edge from its lower node (value `a`) to its upper node (`b`),
+/// kept [`super::cell::TIE_OFFSET`] away from both: the same arithmetic as the cell rule's.
+#[inline]
+fn param(a: f32, b: f32) -> f32 {
+    let (a, b) = (a as f64, b as f64);
+    ((a / (a - b)) as f32).clamp(super::cell::TIE_OFFSET, 1.0 - super::cell::TIE_OFFSET)
+}
+
+/// The x-edge crossings of a node row's word `w` (edges past the row's last node clear).
+#[inline]
+fn x_edge_word(row: &[u64], w: usize, nx: usize) -> u64 {
+    let next = row.get(w + 1).map_or(0, |&n| n << 63);
+    let m = row[w] ^ ((row[w] >> 1) | next);
+    let last = nx - 1; // edges 0..nx-1
+    let lo = w * 64;
+    if last >= lo + 64 {
+        m
+    } else if last <= lo {
+        0
+    } else {
+        m & ((1u64 << (last - lo)) - 1)
+    }
+}
+
 /// Per-slab results of the counting pass.
 #[derive(Clone, Copy, Default)]
 struct SlabCount {
@@ -357,8 +364,8 @@ pub(crate) fn extract_nodes<N: Nodes>(
     };
     let words = nx.div_ceil(64);
     let nrows = ny * nz;
-    // Bits, row states, counts and bases, before anything is allocated.
-    let book = nrows as f64 * (words as f64 * 8.0 + 1.0 + 12.0 + 8.0);
+    // Bits, row states, offsets and bases, before anything is allocated.
+    let book = nrows as f64 * (words as f64 * 8.0 + 1.0 + 4.0 + 4.0);
     if book > opts.memory_limit as f64 {
         return Err(ExtractError::Grid(GridError::TooLarge {
             dims: dims.map(|d| d as u64),
@@ -372,41 +379,129 @@ pub(crate) fn extract_nodes<N: Nodes>(
             .as_ref()
             .is_some_and(|c| c.load(Ordering::Relaxed))
     };
-    let layer_words = ny * words;
 
-    // Pass 1: classify.
+    // Pass 1: classify, and take the crossing parameter of every crossed edge while its
+    // samples are in cache (x and y edges from the row just read and the one before, z edges
+    // from the row one layer back). Each slab also classifies the next slab's first layer
+    // (into scratch) for its top z edges.
     let sample_ns = AtomicU64::new(0);
     let bad = AtomicBool::new(false);
-    let mut bits = vec![0u64; nrows * words];
     let mut state = vec![0u8; nrows];
-    bits.par_chunks_mut(layer_words)
-        .zip(state.par_chunks_mut(ny))
+    let mut offsets = vec![0u32; nrows];
+    // Crossed edges starting on each node row; made the row's first vertex after pass 2.
+    let mut bases = vec![0u32; nrows];
+    let slab_rows = ny * SLAB;
+    let full_last = if nx % 64 == 0 {
+        u64::MAX
+    } else {
+        (1u64 << (nx % 64)) - 1
+    };
+    let zeros = vec![0u64; words];
+    let mut ones = vec![u64::MAX; words];
+    ones[words - 1] = full_last;
+    let row_state = |row: &[u64]| -> u8 {
+        if row.iter().all(|&w| w == 0) {
+            0
+        } else if row[..words - 1].iter().all(|&w| w == u64::MAX) && row[words - 1] == full_last {
+            1
+        } else {
+            2
+        }
+    };
+    let uniform = |st: u8| if st == 0 { &zeros[..] } else { &ones[..] };
+    let pass1: Vec<(Vec<u64>, SlabEdges)> = state
+        .par_chunks_mut(slab_rows)
+        .zip(offsets.par_chunks_mut(slab_rows))
+        .zip(bases.par_chunks_mut(slab_rows))
         .enumerate()
-        .for_each(|(k, (b, st))| {
-            let t = Instant::now();
-            let full_last = if nx % 64 == 0 {
-                u64::MAX
-            } else {
-                (1u64 << (nx % 64)) - 1
-            };
-            for j in 0..ny {
-                let row = &mut b[j * words..][..words];
-                if !nodes.classify(j, k, row) {
-                    bad.store(true, Ordering::Relaxed);
-                }
-                let none = row.iter().all(|&w| w == 0);
-                let all =
-                    row[..words - 1].iter().all(|&w| w == u64::MAX) && row[words - 1] == full_last;
-                st[j] = if none {
-                    0
-                } else if all {
-                    1
-                } else {
-                    2
-                };
+        .map(|(s, ((st, off), cnt))| {
+            let t0 = Instant::now();
+            let mut e = SlabEdges::default();
+            let mut mixed: Vec<u64> = Vec::new();
+            if cancelled() {
+                return (mixed, e);
             }
-            sample_ns.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        });
+            let k0 = s * SLAB;
+            let k1 = (k0 + SLAB).min(nz);
+            // The next slab's first layer is classified too, for this slab's top z edges.
+            let top = (k1 < nz) as usize;
+            let mut cur = vec![0u64; words];
+            for k in k0..k1 + top {
+                for j in 0..ny {
+                    if !nodes.classify(j, k, &mut cur) {
+                        bad.store(true, Ordering::Relaxed);
+                    }
+                    let cs = row_state(&cur);
+                    let r = (k - k0) * ny + j;
+                    if k < k1 {
+                        st[r] = cs;
+                        if cs == 2 {
+                            off[r] = (mixed.len() / words) as u32;
+                            mixed.extend_from_slice(&cur);
+                        }
+                    }
+                    if k < k1 {
+                        // x edges of this row.
+                        if cs == 2 {
+                            let n0 = e.xs.len();
+                            for w in 0..words {
+                                let mut m = x_edge_word(&cur, w, nx);
+                                while m != 0 {
+                                    let i = w * 64 + m.trailing_zeros() as usize;
+                                    m &= m - 1;
+                                    e.xs.push(param(nodes.rel(i, j, k), nodes.rel(i + 1, j, k)));
+                                }
+                            }
+                            cnt[r] += (e.xs.len() - n0) as u32;
+                        }
+                        // y edges of the row before.
+                        if j > 0 && (cs == 2 || st[r - 1] != cs) {
+                            let prev: &[u64] = if st[r - 1] == 2 {
+                                &mixed[off[r - 1] as usize * words..][..words]
+                            } else {
+                                uniform(st[r - 1])
+                            };
+                            let n0 = e.ys.len();
+                            for w in 0..words {
+                                let mut m = prev[w] ^ cur[w];
+                                while m != 0 {
+                                    let i = w * 64 + m.trailing_zeros() as usize;
+                                    m &= m - 1;
+                                    e.ys.push(param(nodes.rel(i, j - 1, k), nodes.rel(i, j, k)));
+                                }
+                            }
+                            cnt[r - 1] += (e.ys.len() - n0) as u32;
+                        }
+                    }
+                    // z edges of the row one layer back.
+                    if k > k0 {
+                        let rb = r - ny;
+                        if cs == 2 || st[rb] != cs {
+                            let below: &[u64] = if st[rb] == 2 {
+                                &mixed[off[rb] as usize * words..][..words]
+                            } else {
+                                uniform(st[rb])
+                            };
+                            let n0 = e.zs.len();
+                            for w in 0..words {
+                                let mut m = below[w] ^ cur[w];
+                                while m != 0 {
+                                    let i = w * 64 + m.trailing_zeros() as usize;
+                                    m &= m - 1;
+                                    e.zs.push(param(nodes.rel(i, j, k - 1), nodes.rel(i, j, k)));
+                                }
+                            }
+                            cnt[rb] += (e.zs.len() - n0) as u32;
+                        }
+                    }
+                }
+            }
+            mixed.shrink_to_fit();
+            sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            (mixed, e)
+        })
+        .collect();
+    let (slab_bits, edges): (Vec<Vec<u64>>, Vec<SlabEdges>) = pass1.into_iter().unzip();
     if bad.load(Ordering::Relaxed) {
         return Err(DenseError::BadValue);
     }
@@ -417,17 +512,18 @@ pub(crate) fn extract_nodes<N: Nodes>(
         nodes,
         dims,
         words,
-        bits,
+        slab_bits,
+        offsets,
+        zeros,
+        ones,
         state,
         rule,
     };
 
-    // Pass 2: count.
+    // Pass 2: count triangles and added vertices.
     let poly_ns = AtomicU64::new(0);
-    let mut counts: Vec<RowCounts> = vec![[0; 3]; nrows];
-    let slab_rows = ny * SLAB;
-    let slab_counts: Vec<SlabCount> = counts
-        .par_chunks_mut(slab_rows)
+    let slab_counts: Vec<SlabCount> = bases
+        .par_chunks(slab_rows)
         .enumerate()
         .map(|(s, cnt)| {
             let t = Instant::now();
@@ -437,13 +533,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
             }
             let k0 = s * SLAB;
             let k1 = (k0 + SLAB).min(nz);
-            for k in k0..k1 {
-                for j in 0..ny {
-                    let c = ctx.row_counts(j, k);
-                    sc.rows_vertices += (c[0] + c[1] + c[2]) as u64;
-                    cnt[(k - k0) * ny + j] = c;
-                }
-            }
+            sc.rows_vertices = cnt.iter().map(|&c| c as u64).sum();
             CELL.with(|cell| {
                 let mut cell = cell.borrow_mut();
                 for k in k0..k1.min(nz - 1) {
@@ -502,11 +592,11 @@ pub(crate) fn extract_nodes<N: Nodes>(
         .into());
     }
     // Row bases: the first vertex of each node row.
-    let mut bases: Vec<u32> = Vec::with_capacity(nrows);
     let mut acc = 0u32;
-    for c in &counts {
-        bases.push(acc);
-        acc += c[0] + c[1] + c[2];
+    for b in &mut bases {
+        let c = *b;
+        *b = acc;
+        acc += c;
     }
 
     // Pass 3: generate, each slab into its own part of the output.
@@ -553,8 +643,9 @@ pub(crate) fn extract_nodes<N: Nodes>(
     let done = AtomicU64::new(0);
     let crossings: u64 = parts
         .into_par_iter()
+        .zip(edges)
         .enumerate()
-        .map(|(s, (epos, xpos, enrm, _xnrm, tri, xbase))| {
+        .map(|(s, ((epos, xpos, enrm, _xnrm, tri, xbase), edges))| {
             if cancelled() {
                 return 0;
             }
@@ -567,14 +658,15 @@ pub(crate) fn extract_nodes<N: Nodes>(
                 frame,
                 &normal_map,
                 k0..k1,
-                &counts,
+                edge_vertices as u32,
                 epos,
                 enrm,
                 with_normals,
                 first_vertex,
                 &bases,
+                &edges,
             );
-            slab_cells(&ctx, frame, flip, k0..k1, &counts, &bases, tri, xpos, xbase);
+            slab_cells(&ctx, frame, flip, k0..k1, &bases, tri, xpos, xbase);
             poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(p) = &opts.progress {
@@ -620,26 +712,29 @@ fn slab_vertices<N: Nodes>(
     frame: &Frame,
     normal_map: &DMat3,
     layers: std::ops::Range<usize>,
-    counts: &[RowCounts],
+    edge_vertices: u32,
     pos: &mut [[f32; 3]],
     nrm: &mut [[f32; 3]],
     with_normals: bool,
     first_vertex: u32,
     bases: &[u32],
+    edges: &SlabEdges,
 ) -> u64 {
     let [nx, ny, nz] = ctx.dims;
     let mut boundary = 0u64;
+    let ts = [&edges.xs, &edges.ys, &edges.zs];
+    let mut taken = [0usize; 3];
     for k in layers {
         for j in 0..ny {
             let r = j + ny * k;
-            let c = counts[r];
-            if c == [0; 3] {
+            let end = bases.get(r + 1).copied().unwrap_or(edge_vertices);
+            if end == bases[r] {
                 continue;
             }
             let mut at = (bases[r] - first_vertex) as usize;
             let b = ctx.row(j, k);
             for axis in 0..3 {
-                if c[axis] == 0 {
+                if (axis == 1 && j + 1 == ny) || (axis == 2 && k + 1 == nz) {
                     continue;
                 }
                 let other = match axis {
@@ -663,10 +758,8 @@ fn slab_vertices<N: Nodes>(
                         let lo = [i, j, k];
                         let mut hi = lo;
                         hi[axis] += 1;
-                        let va = ctx.nodes.rel(lo[0], lo[1], lo[2]) as f64;
-                        let vb = ctx.nodes.rel(hi[0], hi[1], hi[2]) as f64;
-                        let t = ((va / (va - vb)) as f32)
-                            .clamp(super::cell::TIE_OFFSET, 1.0 - super::cell::TIE_OFFSET);
+                        let t = ts[axis][taken[axis]];
+                        taken[axis] += 1;
                         let mut p = DVec3::new(i as f64, j as f64, k as f64);
                         p[axis] += t as f64;
                         pos[at] = frame.world(p);
@@ -718,7 +811,6 @@ fn slab_cells<N: Nodes>(
     frame: &Frame,
     flip: bool,
     layers: std::ops::Range<usize>,
-    counts: &[RowCounts],
     bases: &[u32],
     tri: &mut [[u32; 3]],
     xpos: &mut [[f32; 3]],
@@ -741,17 +833,37 @@ fn slab_cells<N: Nodes>(
                     j + ny * (k + 1),
                     j + 1 + ny * (k + 1),
                 ];
-                // First vertex of each stream's edges.
-                let sbase: [u32; 8] = std::array::from_fn(|s| {
-                    let row = r[STREAM_ROW[s]];
-                    let c = counts[row];
-                    bases[row]
-                        + match STREAM_AXIS[s] {
-                            0 => 0,
-                            1 => c[0],
-                            _ => c[0] + c[1],
-                        }
-                });
+                // First vertex of each stream's edges: a row's x edges come first, then its
+                // y edges, then its z edges.
+                let count_x = |row: &[u64]| -> u32 {
+                    (0..ctx.words)
+                        .map(|w| ctx.x_edges(row, w).count_ones())
+                        .sum()
+                };
+                let count_y = |a: &[u64], b: &[u64]| -> u32 {
+                    a.iter().zip(b).map(|(x, y)| (x ^ y).count_ones()).sum()
+                };
+                let (b00, b10, b01) = (ctx.row(j, k), ctx.row(j + 1, k), ctx.row(j, k + 1));
+                let y00 = count_x(b00);
+                let y01 = count_x(b01);
+                let z00 = y00 + count_y(b00, b10);
+                let x10 = count_x(b10);
+                let z10 = x10
+                    + if j + 2 < ny {
+                        count_y(b10, ctx.row(j + 2, k))
+                    } else {
+                        0
+                    };
+                let sbase: [u32; 8] = [
+                    bases[r[0]],
+                    bases[r[1]],
+                    bases[r[2]],
+                    bases[r[3]],
+                    bases[r[0]] + y00,
+                    bases[r[2]] + y01,
+                    bases[r[0]] + z00,
+                    bases[r[1]] + z10,
+                ];
                 // Per stream: crossed edges in the current word, and before it.
                 let mut masks = [0u64; 8];
                 let mut before = [0u32; 8];

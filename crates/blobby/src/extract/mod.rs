@@ -198,6 +198,9 @@ struct Worker {
     slots: Vec<(u32, u32)>,
     stamp: u32,
     cell: CellPolygons,
+    /// The current cell's triangles and added vertices.
+    tris: Vec<[u8; 3]>,
+    extra: Vec<Vec3>,
 }
 
 impl Worker {
@@ -209,6 +212,8 @@ impl Worker {
             slots: vec![(0, 0); BRICK_LEN * 3],
             stamp: 0,
             cell: CellPolygons::default(),
+            tris: Vec::new(),
+            extra: Vec::new(),
         }
     }
 }
@@ -402,40 +407,80 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
     };
     let n = BRICK_NODES;
     let mut local = [0u32; 12];
+    // Inside bits of each node row of the brick, so that cells on one side are skipped with
+    // a few bit operations.
+    let mut inside = [0u16; BRICK_NODES * BRICK_NODES];
+    for (r, bits) in inside.iter_mut().enumerate() {
+        let row = &w.nodes[r * n..][..n];
+        *bits = row
+            .iter()
+            .enumerate()
+            .fold(0u16, |m, (i, &v)| m | (((v < 0.0) as u16) << i));
+    }
+    let xmask = (1u16 << lim[0]) - 1;
     for z in 0..lim[2] {
         for y in 0..lim[1] {
-            for x in 0..lim[0] {
+            let rows = [
+                inside[y + n * z],
+                inside[y + 1 + n * z],
+                inside[y + n * (z + 1)],
+                inside[y + 1 + n * (z + 1)],
+            ];
+            let any = rows[0] | rows[1] | rows[2] | rows[3];
+            let all = rows[0] & rows[1] & rows[2] & rows[3];
+            let mut active = (any | (any >> 1)) & !(all & (all >> 1)) & xmask;
+            while active != 0 {
+                let x = active.trailing_zeros() as usize;
+                active &= active - 1;
+                let mut config = 0u8;
+                for (c, o) in CORNERS.iter().enumerate() {
+                    let bit = (rows[(o[1] + 2 * o[2]) as usize] >> (x + o[0] as usize)) & 1;
+                    config |= (bit as u8) << c;
+                }
                 let v: [f32; 8] = std::array::from_fn(|c| {
                     let o = CORNERS[c];
                     w.nodes
                         [(x + o[0] as usize) + n * ((y + o[1] as usize) + n * (z + o[2] as usize))]
                 });
-                let ntri = w.cell.build(&v, rule);
-                if ntri == 0 {
+                let cell_at = [base[0] + x, base[1] + y, base[2] + z];
+                // The triangulation: cached when the faces alone decide it, else derived.
+                w.tris.clear();
+                w.extra.clear();
+                match w.cell.cached(config, || v, rule) {
+                    Ok(c) => {
+                        w.tris.extend_from_slice(&c.tris);
+                        w.extra
+                            .extend(c.extra.iter().map(|&mask| cell::centre(&v, mask)));
+                    }
+                    Err(_) => {
+                        w.cell.build(&v, rule);
+                        w.tris.extend_from_slice(&w.cell.tris);
+                        w.extra.extend_from_slice(&w.cell.extra);
+                    }
+                }
+                if w.tris.is_empty() {
                     continue;
                 }
                 bm.surface_cells += 1;
                 let extra_base = bm.positions.len() as u32;
-                for (i, &p) in w.cell.extra.iter().enumerate() {
-                    let _ = i;
-                    bm.positions
-                        .push(world(grid, [base[0] + x, base[1] + y, base[2] + z], p));
+                for &p in &w.extra {
+                    bm.positions.push(world(grid, cell_at, p));
                     bm.keys.push(u64::MAX);
                     bm.ts.push(0.0);
                     bm.owned.push(true);
                 }
                 let mut used = 0u16;
-                for t in &w.cell.tris {
+                for t in &w.tris {
                     for &r in t {
                         if r < 12 {
                             used |= 1 << r;
                         }
                     }
                 }
-                for e in 0..12 {
-                    if used & (1 << e) == 0 {
-                        continue;
-                    }
+                let vd: [f64; 8] = v.map(|x| x as f64);
+                while used != 0 {
+                    let e = used.trailing_zeros() as usize;
+                    used &= used - 1;
                     let o = CORNERS[EDGES[e][0]];
                     let ln = [x + o[0] as usize, y + o[1] as usize, z + o[2] as usize];
                     let axis = EDGE_AXIS[e];
@@ -449,11 +494,10 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
                     local[e] = idx;
                     let g = [0, 1, 2].map(|a| (base[a] + ln[a]) as u64);
                     let key = (g[0] + dims[0] * (g[1] + dims[1] * g[2])) * 3 + axis as u64;
-                    let p = w.cell.points[e];
-                    bm.positions
-                        .push(world(grid, [base[0] + x, base[1] + y, base[2] + z], p));
+                    let (t, p) = cell::crossing(&vd, e);
+                    bm.positions.push(world(grid, cell_at, p));
                     bm.keys.push(key);
-                    bm.ts.push(w.cell.t[e]);
+                    bm.ts.push(t);
                     // Half-open bricks, except that the last brick along an axis also owns
                     // the grid's last node plane.
                     let owned = (0..3).all(|a| ln[a] < BRICK || base[a] + ln[a] == cells[a]);
@@ -465,7 +509,7 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
                         bm.shared.push((key, idx));
                     }
                 }
-                for t in &w.cell.tris {
+                for t in &w.tris {
                     bm.tris.push(t.map(|r| {
                         if r < 12 {
                             local[r as usize]
