@@ -641,11 +641,18 @@ pub(crate) fn extract_nodes<N: Nodes>(
         }
     }
     let done = AtomicU64::new(0);
-    let crossings: u64 = parts
+    let mut vparts = Vec::with_capacity(nslabs);
+    let mut cparts = Vec::with_capacity(nslabs);
+    for (epos, xpos, enrm, _xnrm, tri, xbase) in parts {
+        vparts.push((epos, enrm));
+        cparts.push((xpos, tri, xbase));
+    }
+    // Vertices first: the crossing parameters are freed before the triangles are written.
+    let crossings: u64 = vparts
         .into_par_iter()
         .zip(edges)
         .enumerate()
-        .map(|(s, ((epos, xpos, enrm, _xnrm, tri, xbase), edges))| {
+        .map(|(s, ((epos, enrm), edges))| {
             if cancelled() {
                 return 0;
             }
@@ -666,15 +673,28 @@ pub(crate) fn extract_nodes<N: Nodes>(
                 &bases,
                 &edges,
             );
+            drop(edges);
+            poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            boundary
+        })
+        .sum();
+    cparts
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(s, (xpos, tri, xbase))| {
+            if cancelled() {
+                return;
+            }
+            let t0 = Instant::now();
+            let k0 = s * SLAB;
+            let k1 = (k0 + SLAB).min(nz);
             slab_cells(&ctx, frame, flip, k0..k1, &bases, tri, xpos, xbase);
             poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(p) = &opts.progress {
                 p(d, nslabs as u64);
             }
-            boundary
-        })
-        .sum();
+        });
     if cancelled() {
         return Err(ExtractError::Cancelled.into());
     }
