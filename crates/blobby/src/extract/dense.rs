@@ -147,6 +147,26 @@ const EDGE_STREAM: [(usize, usize); 12] = {
     out
 };
 
+/// [`EDGE_STREAM`] as bytes.
+const EDGE_S: [u8; 12] = {
+    let mut out = [0u8; 12];
+    let mut e = 0;
+    while e < 12 {
+        out[e] = EDGE_STREAM[e].0 as u8;
+        e += 1;
+    }
+    out
+};
+const EDGE_DX: [u8; 12] = {
+    let mut out = [0u8; 12];
+    let mut e = 0;
+    while e < 12 {
+        out[e] = EDGE_STREAM[e].1 as u8;
+        e += 1;
+    }
+    out
+};
+
 /// The corners of a cell as (node row, x offset), in [`crate::grid::CORNERS`] order.
 const CORNER_ROW: [(usize, usize); 8] = {
     let mut out = [(0, 0); 8];
@@ -894,6 +914,8 @@ fn slab_cells<N: Nodes>(
                             for s in 0..8 {
                                 before[s] += masks[s].count_ones();
                             }
+                        } else {
+                            before = sbase;
                         }
                         cur_w = w;
                         masks = [
@@ -909,19 +931,15 @@ fn slab_cells<N: Nodes>(
                     }
                     Visit::Cell(i, config) => {
                         let b = i % 64;
+                        // The stream's edges before position i (dx = 0) or i + 1 (dx = 1).
+                        let below = [(1u64 << b) - 1, u64::MAX >> (63 - b)];
                         let mut ids = [0u32; 12];
                         let mut crossed = CROSSED_EDGES[config as usize];
                         while crossed != 0 {
                             let e = crossed.trailing_zeros() as usize;
                             crossed &= crossed - 1;
-                            let (s, dx) = EDGE_STREAM[e];
-                            let upto = b + dx; // edges of the stream before position i + dx
-                            let below = if upto >= 64 {
-                                masks[s].count_ones()
-                            } else {
-                                (masks[s] & ((1u64 << upto) - 1)).count_ones()
-                            };
-                            ids[e] = sbase[s] + before[s] + below;
+                            let (s, dx) = (EDGE_S[e] as usize, EDGE_DX[e] as usize);
+                            ids[e] = before[s] + (masks[s] & below[dx]).count_ones();
                         }
                         let first_extra = xbase + nx_ as u32;
                         let mut emit = |local: &[[u8; 3]]| {
