@@ -126,8 +126,8 @@ const STREAM_ROW: [usize; 8] = [0, 1, 2, 3, 0, 2, 0, 1]; // node row: 0 (j,k) 1 
 const STREAM_AXIS: [usize; 8] = [0, 0, 0, 0, 1, 1, 2, 2];
 
 /// For each cell edge, its stream and its offset along x (0 or 1).
-const EDGE_STREAM: [(usize, usize); 12] = {
-    let mut out = [(0, 0); 12];
+const EDGE_STREAM: [[u8; 2]; 12] = {
+    let mut out = [[0u8; 2]; 12];
     let mut e = 0;
     while e < 12 {
         let c = crate::grid::CORNERS[EDGES[e][0]];
@@ -141,27 +141,7 @@ const EDGE_STREAM: [(usize, usize); 12] = {
             s += 1;
         }
         assert!(s < 8, "an edge outside the streams");
-        out[e] = (s, c[0] as usize);
-        e += 1;
-    }
-    out
-};
-
-/// [`EDGE_STREAM`] as bytes.
-const EDGE_S: [u8; 12] = {
-    let mut out = [0u8; 12];
-    let mut e = 0;
-    while e < 12 {
-        out[e] = EDGE_STREAM[e].0 as u8;
-        e += 1;
-    }
-    out
-};
-const EDGE_DX: [u8; 12] = {
-    let mut out = [0u8; 12];
-    let mut e = 0;
-    while e < 12 {
-        out[e] = EDGE_STREAM[e].1 as u8;
+        out[e] = [s as u8, c[0] as u8];
         e += 1;
     }
     out
@@ -938,7 +918,7 @@ fn slab_cells<N: Nodes>(
                         while crossed != 0 {
                             let e = crossed.trailing_zeros() as usize;
                             crossed &= crossed - 1;
-                            let (s, dx) = (EDGE_S[e] as usize, EDGE_DX[e] as usize);
+                            let [s, dx] = EDGE_STREAM[e].map(usize::from);
                             ids[e] = before[s] + (masks[s] & below[dx]).count_ones();
                         }
                         let first_extra = xbase + nx_ as u32;
