@@ -1,8 +1,8 @@
 //! Scalar volume data (CT/MR scans, simulation output) on a regular grid.
 //!
 //! A [`Volume`] keeps the scalar type it was stored with: a 16-bit scan stays a `Vec<u16>`
-//! (or `Vec<i16>`) and is converted to `f32` only brick by brick, when it is sampled
-//! ([`Volume::copy_brick_f32`]).
+//! (or `Vec<i16>`); extraction reads it in that type, sample by sample, and filters convert
+//! it to `f32` a brick or a row at a time ([`Volume::copy_brick_f32`]).
 //!
 //! Memory layout: x (the first index) is fastest, so voxel `(i, j, k)` lives at the linear
 //! index `i + nx * (j + ny * k)`.

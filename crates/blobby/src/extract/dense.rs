@@ -111,7 +111,7 @@ impl Nodes for RelNodes<'_> {
         let nx = self.dims[0];
         let row = &self.values[(j + self.dims[1] * k) * nx..][..nx];
         pack_row(row, 0, out, |v| v < 0.0);
-        true
+        row.iter().fold(true, |ok, v| ok & v.is_finite())
     }
 
     #[inline]
@@ -409,6 +409,10 @@ pub(crate) fn extract_nodes<N: Nodes>(
         }
     };
     let uniform = |st: u8| if st == 0 { &zeros[..] } else { &ones[..] };
+    let nslabs = nz.div_ceil(SLAB);
+    let found = AtomicU64::new(0);
+    let too_large = AtomicBool::new(false);
+    let done = AtomicU64::new(0);
     let pass1: Vec<(Vec<u64>, SlabEdges)> = state
         .par_chunks_mut(slab_rows)
         .zip(offsets.par_chunks_mut(slab_rows))
@@ -418,6 +422,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
             let t0 = Instant::now();
             let mut e = SlabEdges::default();
             let mut mixed: Vec<u64> = Vec::new();
+            let mut reported = 0u64;
             if cancelled() {
                 return (mixed, e);
             }
@@ -427,6 +432,17 @@ pub(crate) fn extract_nodes<N: Nodes>(
             let top = (k1 < nz) as usize;
             let mut cur = vec![0u64; words];
             for k in k0..k1 + top {
+                // Stop once the vertices found so far (parameter, position, normal) would
+                // outgrow the memory limit.
+                let held = e.xs.len() + e.ys.len() + e.zs.len();
+                let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
+                    + (held as u64 - reported);
+                reported = held as u64;
+                if total.saturating_mul(28) > opts.memory_limit || too_large.load(Ordering::Relaxed)
+                {
+                    too_large.store(true, Ordering::Relaxed);
+                    break;
+                }
                 for j in 0..ny {
                     if !nodes.classify(j, k, &mut cur) {
                         bad.store(true, Ordering::Relaxed);
@@ -497,6 +513,10 @@ pub(crate) fn extract_nodes<N: Nodes>(
                 }
             }
             mixed.shrink_to_fit();
+            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+            if let Some(p) = &opts.progress {
+                p(d, 3 * nslabs as u64);
+            }
             sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             (mixed, e)
         })
@@ -504,6 +524,14 @@ pub(crate) fn extract_nodes<N: Nodes>(
     let (slab_bits, edges): (Vec<Vec<u64>>, Vec<SlabEdges>) = pass1.into_iter().unzip();
     if bad.load(Ordering::Relaxed) {
         return Err(DenseError::BadValue);
+    }
+    if too_large.load(Ordering::Relaxed) {
+        return Err(ExtractError::OutputTooLarge {
+            // Every vertex is in a triangle: at least a third as many triangles.
+            triangles: found.load(Ordering::Relaxed) / 3,
+            limit: human_bytes(opts.memory_limit as f64),
+        }
+        .into());
     }
     if cancelled() {
         return Err(ExtractError::Cancelled.into());
@@ -564,6 +592,10 @@ pub(crate) fn extract_nodes<N: Nodes>(
                 }
             });
             poly_ns.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+            if let Some(p) = &opts.progress {
+                p(d, 3 * nslabs as u64);
+            }
             sc
         })
         .collect();
@@ -607,7 +639,6 @@ pub(crate) fn extract_nodes<N: Nodes>(
         Vec::new()
     };
     let mut tris = vec![[0u32; 3]; triangles as usize];
-    let nslabs = slab_counts.len();
     let (edge_pos, extra_pos) = positions.split_at_mut(edge_vertices as usize);
     let (edge_nrm, extra_nrm) = if with_normals {
         normals.split_at_mut(edge_vertices as usize)
@@ -640,7 +671,6 @@ pub(crate) fn extract_nodes<N: Nodes>(
             xbase += sc.extra as u32;
         }
     }
-    let done = AtomicU64::new(0);
     let mut vparts = Vec::with_capacity(nslabs);
     let mut cparts = Vec::with_capacity(nslabs);
     for (epos, xpos, enrm, _xnrm, tri, xbase) in parts {
@@ -692,7 +722,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
             poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(p) = &opts.progress {
-                p(d, nslabs as u64);
+                p(d, 3 * nslabs as u64);
             }
         });
     if cancelled() {
@@ -1099,6 +1129,61 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// Bad values, an output over the memory limit and a cancellation end in errors; the
+    /// progress reaches its total.
+    #[test]
+    fn errors_limits_progress_and_cancel() {
+        use super::super::ExtractError;
+        use std::sync::Arc;
+        use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+        let dims = [40usize, 30, 33];
+        let grid = Grid3 {
+            origin: Vec3::ZERO,
+            spacing: Vec3::ONE,
+            dims: dims.map(|d| d as u32),
+        };
+        let mut rng = Rng(9);
+        let mut values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|_| if rng.next() < 0.0 { -1.0 } else { 1.0 })
+            .collect();
+        let src = DenseSource::new(grid, &values).unwrap();
+        let small = ExtractOptions {
+            memory_limit: 64 << 10,
+            ..Default::default()
+        };
+        assert!(matches!(
+            extract(&src, &small),
+            Err(ExtractError::OutputTooLarge { .. })
+        ));
+        let seen = Arc::new(AtomicU64::new(0));
+        let total = Arc::new(AtomicU64::new(0));
+        let (s2, t2) = (seen.clone(), total.clone());
+        let opts = ExtractOptions {
+            progress: Some(Arc::new(move |d, t| {
+                s2.fetch_max(d, Ordering::Relaxed);
+                t2.store(t, Ordering::Relaxed);
+            })),
+            ..Default::default()
+        };
+        extract(&src, &opts).unwrap();
+        assert!(total.load(Ordering::Relaxed) > 0);
+        assert_eq!(seen.load(Ordering::Relaxed), total.load(Ordering::Relaxed));
+        let cancel = ExtractOptions {
+            cancel: Some(Arc::new(AtomicBool::new(true))),
+            ..Default::default()
+        };
+        assert!(matches!(
+            extract(&src, &cancel),
+            Err(ExtractError::Cancelled)
+        ));
+        values[1234] = f32::NAN;
+        let src = DenseSource::new(grid, &values).unwrap();
+        match extract(&src, &ExtractOptions::default()) {
+            Err(ExtractError::Input(m)) => assert!(m.contains("not finite"), "{m}"),
+            other => panic!("expected an input error, got {:?}", other.map(|r| r.1)),
         }
     }
 }

@@ -5,7 +5,10 @@
 //! on its own with vertices shared by grid edge, and the bricks' vertices are then joined by a
 //! rule: a vertex on a grid edge belongs to the brick that holds the edge's lower node
 //! (half-open bricks), so seams between bricks are exact and the output does not depend on
-//! the number of threads.
+//! the number of threads. Sources that hold all their values in one array
+//! ([`BrickSource::dense_values`], such as [`crate::sample::DenseSource`]) and volumes
+//! ([`extract_volume`]) are extracted instead in row passes over the array (`dense.rs`, in the
+//! manner of Flying Edges): the same cell rule, the same triangles, another vertex order.
 //!
 //! Guarantees (both methods): every grid edge's vertex is made once and shared; no duplicate
 //! and no zero-area triangles; triangles counter-clockwise seen from outside (the field is
@@ -256,7 +259,7 @@ pub fn extract(
             Ok(r) => Ok(r),
             Err(dense::DenseError::Extract(e)) => Err(e),
             Err(dense::DenseError::BadValue) => Err(ExtractError::Input(
-                "the grid holds values that cannot be meshed".into(),
+                "the grid holds values that are not finite (NaN or infinite)".into(),
             )),
         };
     }
