@@ -4,7 +4,6 @@
 //! file or directory and the problem.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use blobby::io::dicom::{
     DicomError, DicomOptions, SlicePixels, SliceSpec, TransferSyntax, list_series,
@@ -12,38 +11,8 @@ use blobby::io::dicom::{
 };
 use blobby::volume::{ScalarType, Volume, VolumeData};
 
-/// A unique temporary directory, removed on drop.
-struct TempDir(PathBuf);
-
-impl TempDir {
-    fn new(name: &str) -> Self {
-        static COUNTER: AtomicUsize = AtomicUsize::new(0);
-        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-        let dir = std::env::temp_dir().join(format!(
-            "blobby-dicom-test-{}-{name}-{n}",
-            std::process::id()
-        ));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        TempDir(dir)
-    }
-
-    fn path(&self, name: &str) -> PathBuf {
-        self.0.join(name)
-    }
-
-    fn write(&self, name: &str, bytes: &[u8]) -> PathBuf {
-        let p = self.path(name);
-        std::fs::write(&p, bytes).unwrap();
-        p
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+mod common;
+use common::TempDir;
 
 /// Rotation by `angle` about a unit `axis` (Rodrigues), as columns `R e0, R e1, R e2`.
 fn rotation(axis: [f64; 3], angle: f64) -> [[f64; 3]; 3] {
