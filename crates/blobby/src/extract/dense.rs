@@ -322,6 +322,19 @@ fn param(a: f32, b: f32) -> f32 {
     ((a / (a - b)) as f32).clamp(super::cell::TIE_OFFSET, 1.0 - super::cell::TIE_OFFSET)
 }
 
+/// Calls `f(i)` for every set bit `i` of the row of `words` words whose word `w` is
+/// `mask(w)`, in order.
+#[inline]
+fn for_each_bit(words: usize, mask: impl Fn(usize) -> u64, mut f: impl FnMut(usize)) {
+    for w in 0..words {
+        let mut m = mask(w);
+        while m != 0 {
+            f(w * 64 + m.trailing_zeros() as usize);
+            m &= m - 1;
+        }
+    }
+}
+
 /// The x-edge crossings of a node row's word `w` (edges past the row's last node clear).
 #[inline]
 fn x_edge_word(row: &[u64], w: usize, nx: usize) -> u64 {
@@ -456,36 +469,38 @@ pub(crate) fn extract_nodes<N: Nodes>(
                             mixed.extend_from_slice(&cur);
                         }
                     }
+                    // The bits of row `rr` of this slab, stored or uniform.
+                    let stored = |rr: usize| -> &[u64] {
+                        if st[rr] == 2 {
+                            &mixed[off[rr] as usize * words..][..words]
+                        } else {
+                            uniform(st[rr])
+                        }
+                    };
                     if k < k1 {
                         // x edges of this row.
                         if cs == 2 {
                             let n0 = e.xs.len();
-                            for w in 0..words {
-                                let mut m = x_edge_word(&cur, w, nx);
-                                while m != 0 {
-                                    let i = w * 64 + m.trailing_zeros() as usize;
-                                    m &= m - 1;
+                            for_each_bit(
+                                words,
+                                |w| x_edge_word(&cur, w, nx),
+                                |i| {
                                     e.xs.push(param(nodes.rel(i, j, k), nodes.rel(i + 1, j, k)));
-                                }
-                            }
+                                },
+                            );
                             cnt[r] += (e.xs.len() - n0) as u32;
                         }
                         // y edges of the row before.
                         if j > 0 && (cs == 2 || st[r - 1] != cs) {
-                            let prev: &[u64] = if st[r - 1] == 2 {
-                                &mixed[off[r - 1] as usize * words..][..words]
-                            } else {
-                                uniform(st[r - 1])
-                            };
+                            let prev = stored(r - 1);
                             let n0 = e.ys.len();
-                            for w in 0..words {
-                                let mut m = prev[w] ^ cur[w];
-                                while m != 0 {
-                                    let i = w * 64 + m.trailing_zeros() as usize;
-                                    m &= m - 1;
+                            for_each_bit(
+                                words,
+                                |w| prev[w] ^ cur[w],
+                                |i| {
                                     e.ys.push(param(nodes.rel(i, j - 1, k), nodes.rel(i, j, k)));
-                                }
-                            }
+                                },
+                            );
                             cnt[r - 1] += (e.ys.len() - n0) as u32;
                         }
                     }
@@ -493,20 +508,15 @@ pub(crate) fn extract_nodes<N: Nodes>(
                     if k > k0 {
                         let rb = r - ny;
                         if cs == 2 || st[rb] != cs {
-                            let below: &[u64] = if st[rb] == 2 {
-                                &mixed[off[rb] as usize * words..][..words]
-                            } else {
-                                uniform(st[rb])
-                            };
+                            let below = stored(rb);
                             let n0 = e.zs.len();
-                            for w in 0..words {
-                                let mut m = below[w] ^ cur[w];
-                                while m != 0 {
-                                    let i = w * 64 + m.trailing_zeros() as usize;
-                                    m &= m - 1;
+                            for_each_bit(
+                                words,
+                                |w| below[w] ^ cur[w],
+                                |i| {
                                     e.zs.push(param(nodes.rel(i, j, k - 1), nodes.rel(i, j, k)));
-                                }
-                            }
+                                },
+                            );
                             cnt[rb] += (e.zs.len() - n0) as u32;
                         }
                     }
@@ -797,31 +807,27 @@ fn slab_vertices<N: Nodes>(
                     1 => k == 0 || k + 1 == nz,
                     _ => j == 0 || j + 1 == ny,
                 };
-                for w in 0..ctx.words {
-                    let mut m = match other {
-                        None => ctx.x_edges(b, w),
-                        Some(o) => b[w] ^ o[w],
-                    };
-                    while m != 0 {
-                        let i = w * 64 + m.trailing_zeros() as usize;
-                        m &= m - 1;
-                        let lo = [i, j, k];
-                        let mut hi = lo;
-                        hi[axis] += 1;
-                        let t = ts[axis][taken[axis]];
-                        taken[axis] += 1;
-                        let mut p = DVec3::new(i as f64, j as f64, k as f64);
-                        p[axis] += t as f64;
-                        pos[at] = frame.world(p);
-                        if with_normals {
-                            nrm[at] = grid_normal(ctx, normal_map, lo, hi, t).to_array();
-                        }
-                        if on_face_row || (axis != 0 && (i == 0 || i + 1 == nx)) {
-                            boundary += 1;
-                        }
-                        at += 1;
+                let mask = |w: usize| match other {
+                    None => ctx.x_edges(b, w),
+                    Some(o) => b[w] ^ o[w],
+                };
+                for_each_bit(ctx.words, mask, |i| {
+                    let lo = [i, j, k];
+                    let mut hi = lo;
+                    hi[axis] += 1;
+                    let t = ts[axis][taken[axis]];
+                    taken[axis] += 1;
+                    let mut p = DVec3::new(i as f64, j as f64, k as f64);
+                    p[axis] += t as f64;
+                    pos[at] = frame.world(p);
+                    if with_normals {
+                        nrm[at] = grid_normal(ctx, normal_map, lo, hi, t).to_array();
                     }
-                }
+                    if on_face_row || (axis != 0 && (i == 0 || i + 1 == nx)) {
+                        boundary += 1;
+                    }
+                    at += 1;
+                });
             }
         }
     }
