@@ -378,23 +378,6 @@ pub(crate) const AMBIGUOUS_FACES: [u8; 256] = {
     out
 };
 
-/// The crossed edges of each sign configuration, as bit masks.
-pub(crate) const CROSSED_EDGES: [u16; 256] = {
-    let mut out = [0u16; 256];
-    let mut config = 0;
-    while config < 256 {
-        let mut e = 0;
-        while e < 12 {
-            if ((config >> EDGES[e][0]) & 1) != ((config >> EDGES[e][1]) & 1) {
-                out[config] |= 1 << e;
-            }
-            e += 1;
-        }
-        config += 1;
-    }
-    out
-};
-
 /// The face decisions of a cell: bit `f` set when face `f` is ambiguous and its saddle joins
 /// its inside corners (always clear under the classic rule).
 #[inline]

@@ -1,13 +1,14 @@
 //! Extraction from dense node arrays, in passes over rows of nodes, in the manner of Flying
 //! Edges (Schroeder, Maynard and Geveci, 2015):
 //!
-//! 1. **Classify.** Every node row becomes a bit set (bit `i` set when node `i` is inside),
-//!    one bit per node, read straight from the source's own storage.
-//! 2. **Count.** For each node row, the crossed x, y and z edges starting on it are counted
-//!    from the bit sets (xor and popcount); for each cell row, the triangles and added
-//!    vertices of its crossed cells. Prefix sums give every row its first vertex and every
-//!    slab its first triangle, so the mesh is allocated once, at its exact size.
-//! 3. **Generate.** Each slab writes its vertices (one per crossed grid edge, in row order:
+//! 1. **Classify and count**, in one pass over the samples. Every node row becomes a bit set
+//!    (bit `i` set when node `i` is inside), one bit per node, read straight from the
+//!    source's own storage. The crossing parameter of each crossed edge is taken while its
+//!    samples are in cache; the crossed x, y and z edges starting on each node row are
+//!    counted, and so are the triangles and added vertices of each cell row once its four
+//!    node rows are classified. Prefix sums give every row its first vertex and every slab its
+//!    first triangle, so the mesh is allocated once, at its exact size.
+//! 2. **Generate.** Each slab writes its vertices (one per crossed grid edge, in row order:
 //!    x edges, then y, then z) and triangles into its own part of the output. A cell finds the
 //!    vertex of each of its edges by rank (the popcount of the crossed edges before it in the
 //!    edge's row): no map from edges to vertices, no merge, no locks.
@@ -18,7 +19,7 @@
 //! does not depend on the threads, and written in slab order: the output is the same bytes with
 //! one thread or many.
 
-use super::cell::{CROSSED_EDGES, CellPolygons, CellRule, centre};
+use super::cell::{CellPolygons, CellRule, centre};
 use super::{ExtractError, ExtractOptions, ExtractStats, Method, NormalMode};
 use crate::grid::{EDGES, Grid3, GridError, human_bytes};
 use crate::mesh::Mesh;
@@ -147,6 +148,10 @@ const EDGE_STREAM: [[u8; 2]; 12] = {
     out
 };
 
+/// Vertex numbers a cell's triangles can name: its 12 edges and at most 12 added vertices
+/// (a tube's ring has fewer points than the cell's crossings), rounded up to a power of two.
+const IDS: usize = 32;
+
 /// The corners of a cell as (node row, x offset), in [`crate::grid::CORNERS`] order.
 const CORNER_ROW: [(usize, usize); 8] = {
     let mut out = [(0, 0); 8];
@@ -192,11 +197,6 @@ impl<N: Nodes> Ctx<'_, N> {
         }
     }
 
-    #[inline]
-    fn bit(row: &[u64], i: usize) -> u8 {
-        ((row[i / 64] >> (i % 64)) & 1) as u8
-    }
-
     /// Whether the four node rows of cell row `(j, k)` hold both signs.
     #[inline]
     fn cell_row_mixed(&self, j: usize, k: usize) -> bool {
@@ -220,66 +220,52 @@ impl<N: Nodes> Ctx<'_, N> {
     /// The corner values of cell `(i, j, k)`.
     #[inline]
     fn corner_values(&self, i: usize, j: usize, k: usize) -> [f32; 8] {
-        std::array::from_fn(|c| {
-            let o = crate::grid::CORNERS[c];
-            self.nodes
-                .rel(i + o[0] as usize, j + o[1] as usize, k + o[2] as usize)
-        })
+        corner_values(self.nodes, i, j, k)
     }
 
-    /// Visits the crossed cells of cell row `(j, k)` in order of `i` ([`Visit::Cell`]), each
-    /// word of the row first ([`Visit::Word`]).
+    /// The four node rows of cell row `(j, k)`: `(j, k)`, `(j + 1, k)`, `(j, k + 1)`,
+    /// `(j + 1, k + 1)`.
     #[inline]
-    fn cells_of_row(&self, j: usize, k: usize, mut f: impl FnMut(Visit<'_>)) {
-        let rows = [
+    fn cell_rows(&self, j: usize, k: usize) -> [&[u64]; 4] {
+        [
             self.row(j, k),
             self.row(j + 1, k),
             self.row(j, k + 1),
             self.row(j + 1, k + 1),
-        ];
-        let ncells = self.dims[0] - 1;
-        for w in 0..self.words {
-            let lo = w * 64;
-            if lo >= ncells {
-                break;
-            }
-            let at = |r: &[u64]| {
-                let next = r.get(w + 1).map_or(0, |&n| n << 63);
-                (r[w], (r[w] >> 1) | next)
-            };
-            let (a0, a1) = at(rows[0]);
-            let (b0, b1) = at(rows[1]);
-            let (c0, c1) = at(rows[2]);
-            let (d0, d1) = at(rows[3]);
-            let any = a0 | a1 | b0 | b1 | c0 | c1 | d0 | d1;
-            let all = a0 & a1 & b0 & b1 & c0 & c1 & d0 & d1;
-            let mut active = any & !all;
-            if ncells < lo + 64 {
-                active &= (1u64 << (ncells - lo)) - 1;
-            }
-            // Told of every word, even one without crossed cells (its first node's y and z
-            // edges may belong to the previous word's last cell), so that ranks stay right.
-            f(Visit::Word(w, rows));
-            while active != 0 {
-                let b = active.trailing_zeros() as usize;
-                active &= active - 1;
-                let i = lo + b;
-                let mut config = 0u8;
-                for (c, &(r, dx)) in CORNER_ROW.iter().enumerate() {
-                    config |= Self::bit(rows[r], i + dx) << c;
-                }
-                f(Visit::Cell(i, config));
-            }
-        }
+        ]
     }
 }
 
-/// What [`Ctx::cells_of_row`] reports.
-enum Visit<'r> {
-    /// A word of 64 cells begins, with the cell row's four node rows.
-    Word(usize, [&'r [u64]; 4]),
-    /// A crossed cell and its sign configuration.
-    Cell(usize, u8),
+/// Word `w` of a cell row whose four node rows are `rows` (`w * 64` below `ncells`, the
+/// cells per row): the words of the cells' 8 corners, in [`crate::grid::CORNERS`] order (bit
+/// `b` of word `c` is corner `c` of cell `64 w + b`), and the mask of the crossed cells.
+#[inline]
+fn cell_word(rows: [&[u64]; 4], w: usize, ncells: usize) -> ([u64; 8], u64) {
+    let pairs = rows.map(|r| {
+        let next = r.get(w + 1).map_or(0, |&n| n << 63);
+        (r[w], (r[w] >> 1) | next)
+    });
+    let corners: [u64; 8] = std::array::from_fn(|c| {
+        let (r, dx) = CORNER_ROW[c];
+        if dx == 0 { pairs[r].0 } else { pairs[r].1 }
+    });
+    let any = corners.iter().fold(0, |a, &x| a | x);
+    let all = corners.iter().fold(u64::MAX, |a, &x| a & x);
+    let mut active = any & !all;
+    let lo = w * 64;
+    if ncells < lo + 64 {
+        active &= (1u64 << (ncells - lo)) - 1;
+    }
+    (corners, active)
+}
+
+/// The sign configuration of the cell at bit `b` of [`cell_word`]'s corner words.
+#[inline]
+fn config_at(corners: &[u64; 8], b: usize) -> u8 {
+    corners
+        .iter()
+        .enumerate()
+        .fold(0u8, |m, (c, &x)| m | ((((x >> b) & 1) as u8) << c))
 }
 
 /// Where the nodes lie: world position `origin + axes * (i, j, k)`.
@@ -360,6 +346,49 @@ struct SlabCount {
     rows_vertices: u64,
 }
 
+/// The corner values of cell `(i, j, k)`, in [`crate::grid::CORNERS`] order.
+#[inline]
+fn corner_values<N: Nodes>(nodes: &N, i: usize, j: usize, k: usize) -> [f32; 8] {
+    std::array::from_fn(|c| {
+        let o = crate::grid::CORNERS[c];
+        nodes.rel(i + o[0] as usize, j + o[1] as usize, k + o[2] as usize)
+    })
+}
+
+/// Adds the crossed cells of cell row `(j, k)`, with node rows `rows` (see
+/// [`Ctx::cell_rows`]), and their triangles and added vertices to `sc`.
+fn count_cells<N: Nodes>(
+    nodes: &N,
+    cell: &mut CellPolygons,
+    rule: CellRule,
+    rows: [&[u64]; 4],
+    j: usize,
+    k: usize,
+    sc: &mut SlabCount,
+) {
+    let ncells = nodes.dims()[0] - 1;
+    for w in 0..ncells.div_ceil(64) {
+        let (corners, mut active) = cell_word(rows, w, ncells);
+        sc.cells += active.count_ones() as u64;
+        while active != 0 {
+            let b = active.trailing_zeros() as usize;
+            active &= active - 1;
+            let i = w * 64 + b;
+            let config = config_at(&corners, b);
+            let (nt, ne) = match cell.cached(config, || corner_values(nodes, i, j, k), rule) {
+                Ok(c) => (c.tris.len(), c.extra.len()),
+                Err(v) => {
+                    let v = v.unwrap_or_else(|| corner_values(nodes, i, j, k));
+                    let nt = cell.build(&v, rule);
+                    (nt, cell.extra.len())
+                }
+            };
+            sc.tris += nt as u64;
+            sc.extra += ne as u64;
+        }
+    }
+}
+
 /// Extracts the zero set of `nodes`, placed by `frame` (a mirrored frame keeps triangles
 /// outward; normals are transformed by the inverse transpose).
 pub(crate) fn extract_nodes<N: Nodes>(
@@ -395,13 +424,14 @@ pub(crate) fn extract_nodes<N: Nodes>(
 
     // Pass 1: classify, and take the crossing parameter of every crossed edge while its
     // samples are in cache (x and y edges from the row just read and the one before, z edges
-    // from the row one layer back). Each slab also classifies the next slab's first layer
-    // (into scratch) for its top z edges.
+    // from the row one layer back); count the cells of each cell row once its node rows are
+    // classified. Each slab also classifies the next slab's first layer (into scratch) for
+    // its top z edges and cells.
     let sample_ns = AtomicU64::new(0);
     let bad = AtomicBool::new(false);
     let mut state = vec![0u8; nrows];
     let mut offsets = vec![0u32; nrows];
-    // Crossed edges starting on each node row; made the row's first vertex after pass 2.
+    // Crossed edges starting on each node row; made the row's first vertex after pass 1.
     let mut bases = vec![0u32; nrows];
     let slab_rows = ny * SLAB;
     let full_last = if nx % 64 == 0 {
@@ -426,7 +456,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
     let found = AtomicU64::new(0);
     let too_large = AtomicBool::new(false);
     let done = AtomicU64::new(0);
-    let pass1: Vec<(Vec<u64>, SlabEdges)> = state
+    let pass1: Vec<(Vec<u64>, SlabEdges, SlabCount)> = state
         .par_chunks_mut(slab_rows)
         .zip(offsets.par_chunks_mut(slab_rows))
         .zip(bases.par_chunks_mut(slab_rows))
@@ -435,103 +465,142 @@ pub(crate) fn extract_nodes<N: Nodes>(
             let t0 = Instant::now();
             let mut e = SlabEdges::default();
             let mut mixed: Vec<u64> = Vec::new();
+            let mut sc = SlabCount::default();
             let mut reported = 0u64;
             if cancelled() {
-                return (mixed, e);
+                return (mixed, e, sc);
             }
             let k0 = s * SLAB;
             let k1 = (k0 + SLAB).min(nz);
             // The next slab's first layer is classified too, for this slab's top z edges.
             let top = (k1 < nz) as usize;
             let mut cur = vec![0u64; words];
-            for k in k0..k1 + top {
-                // Stop once the vertices found so far (parameter, position, normal) would
-                // outgrow the memory limit.
-                let held = e.xs.len() + e.ys.len() + e.zs.len();
-                let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
-                    + (held as u64 - reported);
-                reported = held as u64;
-                if total.saturating_mul(28) > opts.memory_limit || too_large.load(Ordering::Relaxed)
-                {
-                    too_large.store(true, Ordering::Relaxed);
-                    break;
+            // The row before `cur` in its layer, and its state.
+            let mut prev = vec![0u64; words];
+            let mut prev_state = 0u8;
+            CELL.with(|cell| {
+                let mut cell = cell.borrow_mut();
+                for k in k0..k1 + top {
+                    // Stop once the vertices found so far (parameter, position, normal) would
+                    // outgrow the memory limit.
+                    let held = e.xs.len() + e.ys.len() + e.zs.len();
+                    let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
+                        + (held as u64 - reported);
+                    reported = held as u64;
+                    if total.saturating_mul(28) > opts.memory_limit
+                        || too_large.load(Ordering::Relaxed)
+                    {
+                        too_large.store(true, Ordering::Relaxed);
+                        break;
+                    }
+                    for j in 0..ny {
+                        if !nodes.classify(j, k, &mut cur) {
+                            // The extraction fails; cells must not see the value.
+                            bad.store(true, Ordering::Relaxed);
+                            return;
+                        }
+                        let cs = row_state(&cur);
+                        let r = (k - k0) * ny + j;
+                        if k < k1 {
+                            st[r] = cs;
+                            if cs == 2 {
+                                off[r] = (mixed.len() / words) as u32;
+                                mixed.extend_from_slice(&cur);
+                            }
+                        }
+                        // The bits of row `rr` of this slab, stored or uniform.
+                        let stored = |rr: usize| -> &[u64] {
+                            if st[rr] == 2 {
+                                &mixed[off[rr] as usize * words..][..words]
+                            } else {
+                                uniform(st[rr])
+                            }
+                        };
+                        if k < k1 {
+                            // x edges of this row.
+                            if cs == 2 {
+                                let n0 = e.xs.len();
+                                for_each_bit(
+                                    words,
+                                    |w| x_edge_word(&cur, w, nx),
+                                    |i| {
+                                        e.xs.push(param(
+                                            nodes.rel(i, j, k),
+                                            nodes.rel(i + 1, j, k),
+                                        ));
+                                    },
+                                );
+                                cnt[r] += (e.xs.len() - n0) as u32;
+                            }
+                            // y edges of the row before.
+                            if j > 0 && (cs == 2 || st[r - 1] != cs) {
+                                let prev = stored(r - 1);
+                                let n0 = e.ys.len();
+                                for_each_bit(
+                                    words,
+                                    |w| prev[w] ^ cur[w],
+                                    |i| {
+                                        e.ys.push(param(
+                                            nodes.rel(i, j - 1, k),
+                                            nodes.rel(i, j, k),
+                                        ));
+                                    },
+                                );
+                                cnt[r - 1] += (e.ys.len() - n0) as u32;
+                            }
+                        }
+                        // z edges of the row one layer back.
+                        if k > k0 {
+                            let rb = r - ny;
+                            if cs == 2 || st[rb] != cs {
+                                let below = stored(rb);
+                                let n0 = e.zs.len();
+                                for_each_bit(
+                                    words,
+                                    |w| below[w] ^ cur[w],
+                                    |i| {
+                                        e.zs.push(param(
+                                            nodes.rel(i, j, k - 1),
+                                            nodes.rel(i, j, k),
+                                        ));
+                                    },
+                                );
+                                cnt[rb] += (e.zs.len() - n0) as u32;
+                            }
+                        }
+                        // Triangles and added vertices of cell row (j - 1, k - 1), whose four
+                        // node rows are now classified.
+                        if k > k0 && j > 0 {
+                            let r0 = r - ny - 1;
+                            let states = [st[r0], st[r0 + 1], prev_state, cs];
+                            if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
+                                let rows = [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
+                                count_cells(nodes, &mut cell, rule, rows, j - 1, k - 1, &mut sc);
+                            }
+                        }
+                        std::mem::swap(&mut cur, &mut prev);
+                        prev_state = cs;
+                    }
                 }
-                for j in 0..ny {
-                    if !nodes.classify(j, k, &mut cur) {
-                        bad.store(true, Ordering::Relaxed);
-                    }
-                    let cs = row_state(&cur);
-                    let r = (k - k0) * ny + j;
-                    if k < k1 {
-                        st[r] = cs;
-                        if cs == 2 {
-                            off[r] = (mixed.len() / words) as u32;
-                            mixed.extend_from_slice(&cur);
-                        }
-                    }
-                    // The bits of row `rr` of this slab, stored or uniform.
-                    let stored = |rr: usize| -> &[u64] {
-                        if st[rr] == 2 {
-                            &mixed[off[rr] as usize * words..][..words]
-                        } else {
-                            uniform(st[rr])
-                        }
-                    };
-                    if k < k1 {
-                        // x edges of this row.
-                        if cs == 2 {
-                            let n0 = e.xs.len();
-                            for_each_bit(
-                                words,
-                                |w| x_edge_word(&cur, w, nx),
-                                |i| {
-                                    e.xs.push(param(nodes.rel(i, j, k), nodes.rel(i + 1, j, k)));
-                                },
-                            );
-                            cnt[r] += (e.xs.len() - n0) as u32;
-                        }
-                        // y edges of the row before.
-                        if j > 0 && (cs == 2 || st[r - 1] != cs) {
-                            let prev = stored(r - 1);
-                            let n0 = e.ys.len();
-                            for_each_bit(
-                                words,
-                                |w| prev[w] ^ cur[w],
-                                |i| {
-                                    e.ys.push(param(nodes.rel(i, j - 1, k), nodes.rel(i, j, k)));
-                                },
-                            );
-                            cnt[r - 1] += (e.ys.len() - n0) as u32;
-                        }
-                    }
-                    // z edges of the row one layer back.
-                    if k > k0 {
-                        let rb = r - ny;
-                        if cs == 2 || st[rb] != cs {
-                            let below = stored(rb);
-                            let n0 = e.zs.len();
-                            for_each_bit(
-                                words,
-                                |w| below[w] ^ cur[w],
-                                |i| {
-                                    e.zs.push(param(nodes.rel(i, j, k - 1), nodes.rel(i, j, k)));
-                                },
-                            );
-                            cnt[rb] += (e.zs.len() - n0) as u32;
-                        }
-                    }
-                }
-            }
+            });
+            sc.rows_vertices = cnt.iter().map(|&c| c as u64).sum();
             mixed.shrink_to_fit();
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(p) = &opts.progress {
-                p(d, 3 * nslabs as u64);
+                p(d, 2 * nslabs as u64);
             }
             sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            (mixed, e)
+            (mixed, e, sc)
         })
         .collect();
-    let (slab_bits, edges): (Vec<Vec<u64>>, Vec<SlabEdges>) = pass1.into_iter().unzip();
+    let mut slab_bits = Vec::with_capacity(nslabs);
+    let mut edges = Vec::with_capacity(nslabs);
+    let mut slab_counts = Vec::with_capacity(nslabs);
+    for (b, e, c) in pass1 {
+        slab_bits.push(b);
+        edges.push(e);
+        slab_counts.push(c);
+    }
     if bad.load(Ordering::Relaxed) {
         return Err(DenseError::BadValue);
     }
@@ -558,57 +627,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
         rule,
     };
 
-    // Pass 2: count triangles and added vertices.
     let poly_ns = AtomicU64::new(0);
-    let slab_counts: Vec<SlabCount> = bases
-        .par_chunks(slab_rows)
-        .enumerate()
-        .map(|(s, cnt)| {
-            let t = Instant::now();
-            let mut sc = SlabCount::default();
-            if cancelled() {
-                return sc;
-            }
-            let k0 = s * SLAB;
-            let k1 = (k0 + SLAB).min(nz);
-            sc.rows_vertices = cnt.iter().map(|&c| c as u64).sum();
-            CELL.with(|cell| {
-                let mut cell = cell.borrow_mut();
-                for k in k0..k1.min(nz - 1) {
-                    for j in 0..ny - 1 {
-                        if !ctx.cell_row_mixed(j, k) {
-                            continue;
-                        }
-                        ctx.cells_of_row(j, k, |visit| {
-                            if let Visit::Cell(i, config) = visit {
-                                sc.cells += 1;
-                                let (nt, ne) = match cell.cached(
-                                    config,
-                                    || ctx.corner_values(i, j, k),
-                                    rule,
-                                ) {
-                                    Ok(c) => (c.tris.len(), c.extra.len()),
-                                    Err(v) => {
-                                        let v = v.unwrap_or_else(|| ctx.corner_values(i, j, k));
-                                        let nt = cell.build(&v, rule);
-                                        (nt, cell.extra.len())
-                                    }
-                                };
-                                sc.tris += nt as u64;
-                                sc.extra += ne as u64;
-                            }
-                        });
-                    }
-                }
-            });
-            poly_ns.fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if let Some(p) = &opts.progress {
-                p(d, 3 * nslabs as u64);
-            }
-            sc
-        })
-        .collect();
     if cancelled() {
         return Err(ExtractError::Cancelled.into());
     }
@@ -641,7 +660,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
         acc += c;
     }
 
-    // Pass 3: generate, each slab into its own part of the output.
+    // Pass 2: generate, each slab into its own part of the output.
     let mut positions = vec![[0f32; 3]; vertices as usize];
     let mut normals = if with_normals {
         vec![[0f32; 3]; vertices as usize]
@@ -732,7 +751,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
             poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(p) = &opts.progress {
-                p(d, 3 * nslabs as u64);
+                p(d, 2 * nslabs as u64);
             }
         });
     if cancelled() {
@@ -872,12 +891,14 @@ fn slab_cells<N: Nodes>(
     xpos: &mut [[f32; 3]],
     xbase: u32,
 ) {
-    let [_, ny, nz] = ctx.dims;
+    let [nx, ny, nz] = ctx.dims;
+    let ncells = nx - 1;
     let rule = ctx.rule;
-    let mut nt = 0usize;
-    let mut nx_ = 0usize;
-    CELL.with(|cell| {
+    let (nt, nx_) = CELL.with(|cell| {
         let mut cell = cell.borrow_mut();
+        // Triangles and added vertices written (locals, so that they stay in registers).
+        let mut nt = 0usize;
+        let mut nx_ = 0usize;
         for k in layers.start..layers.end.min(nz - 1) {
             for j in 0..ny - 1 {
                 if !ctx.cell_row_mixed(j, k) {
@@ -920,87 +941,78 @@ fn slab_cells<N: Nodes>(
                     bases[r[0]] + z00,
                     bases[r[1]] + z10,
                 ];
-                // Per stream: crossed edges in the current word, and before it.
-                let mut masks = [0u64; 8];
-                let mut before = [0u32; 8];
-                let mut cur_w = usize::MAX;
-                ctx.cells_of_row(j, k, |visit| match visit {
-                    Visit::Word(w, rows) => {
-                        if cur_w != usize::MAX {
-                            for s in 0..8 {
-                                before[s] += masks[s].count_ones();
-                            }
-                        } else {
-                            before = sbase;
+                let rows = ctx.cell_rows(j, k);
+                // Per stream: the crossed edges before the current word.
+                let mut before = sbase;
+                for w in 0..ncells.div_ceil(64) {
+                    let (corners, mut active) = cell_word(rows, w, ncells);
+                    let masks = [
+                        ctx.x_edges(rows[0], w),
+                        ctx.x_edges(rows[1], w),
+                        ctx.x_edges(rows[2], w),
+                        ctx.x_edges(rows[3], w),
+                        rows[0][w] ^ rows[1][w],
+                        rows[2][w] ^ rows[3][w],
+                        rows[0][w] ^ rows[2][w],
+                        rows[1][w] ^ rows[3][w],
+                    ];
+                    while active != 0 {
+                        let b = active.trailing_zeros() as usize;
+                        active &= active - 1;
+                        let i = w * 64 + b;
+                        let config = config_at(&corners, b);
+                        // Every edge's vertex by rank: the stream's crossed edges before
+                        // position i, and the one at i for edges at dx = 1. Edges that are
+                        // not crossed get unused numbers.
+                        let below = (1u64 << b) - 1;
+                        let rank: [u32; 8] =
+                            std::array::from_fn(|s| before[s] + (masks[s] & below).count_ones());
+                        let mut ids = [0u32; IDS];
+                        for (e, &[s, dx]) in EDGE_STREAM.iter().enumerate() {
+                            let s = s as usize;
+                            ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
                         }
-                        cur_w = w;
-                        masks = [
-                            ctx.x_edges(rows[0], w),
-                            ctx.x_edges(rows[1], w),
-                            ctx.x_edges(rows[2], w),
-                            ctx.x_edges(rows[3], w),
-                            rows[0][w] ^ rows[1][w],
-                            rows[2][w] ^ rows[3][w],
-                            rows[0][w] ^ rows[2][w],
-                            rows[1][w] ^ rows[3][w],
-                        ];
-                    }
-                    Visit::Cell(i, config) => {
-                        let b = i % 64;
-                        // The stream's edges before position i (dx = 0) or i + 1 (dx = 1).
-                        let below = [(1u64 << b) - 1, u64::MAX >> (63 - b)];
-                        let mut ids = [0u32; 12];
-                        let mut crossed = CROSSED_EDGES[config as usize];
-                        while crossed != 0 {
-                            let e = crossed.trailing_zeros() as usize;
-                            crossed &= crossed - 1;
-                            let [s, dx] = EDGE_STREAM[e].map(usize::from);
-                            ids[e] = before[s] + (masks[s] & below[dx]).count_ones();
-                        }
-                        let first_extra = xbase + nx_ as u32;
-                        let mut emit = |local: &[[u8; 3]]| {
-                            for t in local {
-                                let mut g = t.map(|x| {
-                                    if x < 12 {
-                                        ids[x as usize]
-                                    } else {
-                                        first_extra + (x as u32 - 12)
-                                    }
-                                });
-                                if flip {
-                                    g.swap(1, 2);
-                                }
-                                tri[nt] = g;
-                                nt += 1;
-                            }
-                        };
                         let origin = DVec3::new(i as f64, j as f64, k as f64);
-                        match cell.cached(config, || ctx.corner_values(i, j, k), rule) {
+                        let tris = match cell.cached(config, || ctx.corner_values(i, j, k), rule) {
                             Ok(c) => {
-                                emit(&c.tris);
                                 if !c.extra.is_empty() {
                                     let v = ctx.corner_values(i, j, k);
-                                    for &mask in &c.extra {
+                                    for (q, &mask) in c.extra.iter().enumerate() {
+                                        ids[(12 + q) % IDS] = xbase + nx_ as u32;
                                         let p = centre(&v, mask);
                                         xpos[nx_] = frame.world(origin + p.as_dvec3());
                                         nx_ += 1;
                                     }
                                 }
+                                &c.tris[..]
                             }
                             Err(v) => {
                                 let v = v.unwrap_or_else(|| ctx.corner_values(i, j, k));
                                 cell.build(&v, rule);
-                                emit(&cell.tris);
-                                for p in &cell.extra {
+                                for (q, p) in cell.extra.iter().enumerate() {
+                                    ids[(12 + q) % IDS] = xbase + nx_ as u32;
                                     xpos[nx_] = frame.world(origin + p.as_dvec3());
                                     nx_ += 1;
                                 }
+                                &cell.tris[..]
                             }
+                        };
+                        for t in tris {
+                            let mut g = t.map(|x| ids[x as usize % IDS]);
+                            if flip {
+                                g.swap(1, 2);
+                            }
+                            tri[nt] = g;
+                            nt += 1;
                         }
                     }
-                });
+                    for (b, m) in before.iter_mut().zip(masks) {
+                        *b += m.count_ones();
+                    }
+                }
             }
         }
+        (nt, nx_)
     });
     debug_assert_eq!(nt, tri.len());
     debug_assert_eq!(nx_, xpos.len());

@@ -1,0 +1,64 @@
+//! Extracts one iso level of a volume again and again and prints the median seconds: a
+//! harness for profilers (`perf record`) and quick A/B timings of the row passes.
+//!
+//! `cargo run --release -p blobby --example extract_loop -- VOLUME ISO [mc33|mc] [THREADS] [REPS]`
+
+use blobby::extract::{ExtractOptions, Method, NormalMode, VolumeOptions, extract_volume_stats};
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 2 {
+        eprintln!("usage: extract_loop VOLUME ISO [mc33|mc] [THREADS] [REPS]");
+        std::process::exit(2);
+    }
+    let iso: f64 = args[1].parse().expect("an iso level");
+    let method = match args.get(2).map_or("mc33", |s| s.as_str()) {
+        "mc" => Method::Classic,
+        _ => Method::Mc33,
+    };
+    let threads: usize = args
+        .get(3)
+        .map_or(1, |t| t.parse().expect("a thread count"));
+    let reps: usize = args.get(4).map_or(20, |r| r.parse().expect("a count"));
+    let file = blobby::io::read_volume(std::path::Path::new(&args[0]), &Default::default())
+        .unwrap_or_else(|e| {
+            eprintln!("error: {e}");
+            std::process::exit(2)
+        });
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("a thread pool");
+    let opts = VolumeOptions {
+        extract: ExtractOptions {
+            method,
+            normals: NormalMode::None,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let mut times = Vec::with_capacity(reps);
+    let mut tris = 0;
+    let mut stages = (0.0, 0.0);
+    for _ in 0..reps {
+        let t = Instant::now();
+        let (mesh, stats) = pool
+            .install(|| extract_volume_stats(&file.volume, iso, &opts))
+            .unwrap_or_else(|e| {
+                eprintln!("error: {e}");
+                std::process::exit(2)
+            });
+        times.push(t.elapsed().as_secs_f64());
+        tris = mesh.triangles.len();
+        stages = (stats.sample_seconds, stats.polygonize_seconds);
+    }
+    times.sort_by(f64::total_cmp);
+    println!(
+        "{{\"median\": {:.4}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}}}",
+        times[reps / 2],
+        times[0],
+        stages.0,
+        stages.1
+    );
+}
