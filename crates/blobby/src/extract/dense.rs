@@ -43,6 +43,11 @@ pub(crate) trait Nodes: Sync {
     /// The value of node `(i, j, k)` (inside the grid), relative to the level. Its sign must
     /// agree with [`Nodes::classify`]: negative exactly where the bit is set.
     fn rel(&self, i: usize, j: usize, k: usize) -> f32;
+    /// [`Nodes::rel`] along node row `(j, k)`, as a function of `i`: the row is found once.
+    #[inline]
+    fn row_rel(&self, j: usize, k: usize) -> impl Fn(usize) -> f32 + '_ {
+        move |i| self.rel(i, j, k)
+    }
 }
 
 /// Why [`extract_nodes`] stopped.
@@ -236,36 +241,71 @@ impl<N: Nodes> Ctx<'_, N> {
     }
 }
 
-/// Word `w` of a cell row whose four node rows are `rows` (`w * 64` below `ncells`, the
-/// cells per row): the words of the cells' 8 corners, in [`crate::grid::CORNERS`] order (bit
-/// `b` of word `c` is corner `c` of cell `64 w + b`), and the mask of the crossed cells.
-#[inline]
-fn cell_word(rows: [&[u64]; 4], w: usize, ncells: usize) -> ([u64; 8], u64) {
-    let pairs = rows.map(|r| {
-        let next = r.get(w + 1).map_or(0, |&n| n << 63);
-        (r[w], (r[w] >> 1) | next)
-    });
-    let corners: [u64; 8] = std::array::from_fn(|c| {
-        let (r, dx) = CORNER_ROW[c];
-        if dx == 0 { pairs[r].0 } else { pairs[r].1 }
-    });
-    let any = corners.iter().fold(0, |a, &x| a | x);
-    let all = corners.iter().fold(u64::MAX, |a, &x| a & x);
-    let mut active = any & !all;
-    let lo = w * 64;
-    if ncells < lo + 64 {
-        active &= (1u64 << (ncells - lo)) - 1;
-    }
-    (corners, active)
+/// Word `w` of a cell row: the words of its four node rows, and what a cell needs of the
+/// next words.
+struct CellWord {
+    /// Word `w` of each node row.
+    rows: [u64; 4],
+    /// Bit 0 of each node row's next word, at bit 1 (0 past the row's end).
+    next: [u64; 4],
+    /// The crossed cells.
+    active: u64,
 }
 
-/// The sign configuration of the cell at bit `b` of [`cell_word`]'s corner words.
+/// Word `w` of a cell row whose four node rows are `rows` (`w * 64` below `ncells`, the
+/// cells per row): bit `b` stands for cell `64 w + b`.
 #[inline]
-fn config_at(corners: &[u64; 8], b: usize) -> u8 {
-    corners
-        .iter()
-        .enumerate()
-        .fold(0u8, |m, (c, &x)| m | ((((x >> b) & 1) as u8) << c))
+fn cell_word(rows: [&[u64]; 4], w: usize, ncells: usize) -> CellWord {
+    let words = rows.map(|r| r[w]);
+    let next = rows.map(|r| r.get(w + 1).map_or(0, |&n| (n & 1) << 1));
+    // Each cell's corners at dx = 0 and at dx = 1.
+    let lo = words;
+    let hi: [u64; 4] = std::array::from_fn(|r| (words[r] >> 1) | (next[r] << 62));
+    let any = lo.iter().chain(&hi).fold(0, |a, &x| a | x);
+    let all = lo.iter().chain(&hi).fold(u64::MAX, |a, &x| a & x);
+    let mut active = any & !all;
+    let first = w * 64;
+    if ncells < first + 64 {
+        active &= (1u64 << (ncells - first)) - 1;
+    }
+    CellWord {
+        rows: words,
+        next,
+        active,
+    }
+}
+
+/// The sign configuration of [`CORNER_ROW`]'s order from the two corners of each node row
+/// (bit `2 r + dx`: node row `r`, x offset `dx`).
+const CONFIG_OF_ROW_BITS: [u8; 256] = {
+    let mut out = [0u8; 256];
+    let mut n = 0;
+    while n < 256 {
+        let mut c = 0;
+        while c < 8 {
+            let (r, dx) = CORNER_ROW[c];
+            if (n >> (2 * r + dx)) & 1 == 1 {
+                out[n] |= 1 << c;
+            }
+            c += 1;
+        }
+        n += 1;
+    }
+    out
+};
+
+/// The sign configuration of the cell at bit `b` of a [`CellWord`].
+#[inline]
+fn config_at(cw: &CellWord, b: usize) -> u8 {
+    // The two nodes of each row at b and b + 1 (the second from the next word when b = 63).
+    let n = if b < 63 {
+        let r = cw.rows.map(|x| x >> b);
+        (r[0] & 3) | ((r[1] & 3) << 2) | ((r[2] & 3) << 4) | ((r[3] & 3) << 6)
+    } else {
+        let r: [u64; 4] = std::array::from_fn(|i| (cw.rows[i] >> 63) | cw.next[i]);
+        r[0] | (r[1] << 2) | (r[2] << 4) | (r[3] << 6)
+    };
+    CONFIG_OF_ROW_BITS[n as usize]
 }
 
 /// Where the nodes lie: world position `origin + axes * (i, j, k)`.
@@ -368,13 +408,14 @@ fn count_cells<N: Nodes>(
 ) {
     let ncells = nodes.dims()[0] - 1;
     for w in 0..ncells.div_ceil(64) {
-        let (corners, mut active) = cell_word(rows, w, ncells);
+        let cw = cell_word(rows, w, ncells);
+        let mut active = cw.active;
         sc.cells += active.count_ones() as u64;
         while active != 0 {
             let b = active.trailing_zeros() as usize;
             active &= active - 1;
             let i = w * 64 + b;
-            let config = config_at(&corners, b);
+            let config = config_at(&cw, b);
             let (nt, ne) = match cell.cached(config, || corner_values(nodes, i, j, k), rule) {
                 Ok(c) => (c.tris.len(), c.extra.len()),
                 Err(v) => {
@@ -518,16 +559,14 @@ pub(crate) fn extract_nodes<N: Nodes>(
                         };
                         if k < k1 {
                             // x edges of this row.
+                            let here = nodes.row_rel(j, k);
                             if cs == 2 {
                                 let n0 = e.xs.len();
                                 for_each_bit(
                                     words,
                                     |w| x_edge_word(&cur, w, nx),
                                     |i| {
-                                        e.xs.push(param(
-                                            nodes.rel(i, j, k),
-                                            nodes.rel(i + 1, j, k),
-                                        ));
+                                        e.xs.push(param(here(i), here(i + 1)));
                                     },
                                 );
                                 cnt[r] += (e.xs.len() - n0) as u32;
@@ -535,15 +574,13 @@ pub(crate) fn extract_nodes<N: Nodes>(
                             // y edges of the row before.
                             if j > 0 && (cs == 2 || st[r - 1] != cs) {
                                 let prev = stored(r - 1);
+                                let back = nodes.row_rel(j - 1, k);
                                 let n0 = e.ys.len();
                                 for_each_bit(
                                     words,
                                     |w| prev[w] ^ cur[w],
                                     |i| {
-                                        e.ys.push(param(
-                                            nodes.rel(i, j - 1, k),
-                                            nodes.rel(i, j, k),
-                                        ));
+                                        e.ys.push(param(back(i), here(i)));
                                     },
                                 );
                                 cnt[r - 1] += (e.ys.len() - n0) as u32;
@@ -554,15 +591,13 @@ pub(crate) fn extract_nodes<N: Nodes>(
                             let rb = r - ny;
                             if cs == 2 || st[rb] != cs {
                                 let below = stored(rb);
+                                let (lower, here) = (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
                                 let n0 = e.zs.len();
                                 for_each_bit(
                                     words,
                                     |w| below[w] ^ cur[w],
                                     |i| {
-                                        e.zs.push(param(
-                                            nodes.rel(i, j, k - 1),
-                                            nodes.rel(i, j, k),
-                                        ));
+                                        e.zs.push(param(lower(i), here(i)));
                                     },
                                 );
                                 cnt[rb] += (e.zs.len() - n0) as u32;
@@ -747,7 +782,11 @@ pub(crate) fn extract_nodes<N: Nodes>(
             let t0 = Instant::now();
             let k0 = s * SLAB;
             let k1 = (k0 + SLAB).min(nz);
-            slab_cells(&ctx, frame, flip, k0..k1, &bases, tri, xpos, xbase);
+            if flip {
+                slab_cells::<true, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
+            } else {
+                slab_cells::<false, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
+            }
             poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             let d = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(p) = &opts.progress {
@@ -799,7 +838,7 @@ fn slab_vertices<N: Nodes>(
     bases: &[u32],
     edges: &SlabEdges,
 ) -> u64 {
-    let [nx, ny, nz] = ctx.dims;
+    let [_, ny, nz] = ctx.dims;
     let mut boundary = 0u64;
     let ts = [&edges.xs, &edges.ys, &edges.zs];
     let mut taken = [0usize; 3];
@@ -830,27 +869,134 @@ fn slab_vertices<N: Nodes>(
                     None => ctx.x_edges(b, w),
                     Some(o) => b[w] ^ o[w],
                 };
-                for_each_bit(ctx.words, mask, |i| {
-                    let lo = [i, j, k];
-                    let mut hi = lo;
-                    hi[axis] += 1;
-                    let t = ts[axis][taken[axis]];
-                    taken[axis] += 1;
-                    let mut p = DVec3::new(i as f64, j as f64, k as f64);
-                    p[axis] += t as f64;
-                    pos[at] = frame.world(p);
-                    if with_normals {
-                        nrm[at] = grid_normal(ctx, normal_map, lo, hi, t).to_array();
-                    }
-                    if on_face_row || (axis != 0 && (i == 0 || i + 1 == nx)) {
-                        boundary += 1;
-                    }
-                    at += 1;
-                });
+                let row = EdgeRow {
+                    j,
+                    k,
+                    ts: &ts[axis][taken[axis]..],
+                    on_face_row,
+                };
+                let nrm = if with_normals {
+                    &mut nrm[at..]
+                } else {
+                    &mut [][..]
+                };
+                let (n, on_faces) = match axis {
+                    0 => row_vertices::<0, N>(
+                        ctx,
+                        frame,
+                        normal_map,
+                        &row,
+                        mask,
+                        &mut pos[at..],
+                        nrm,
+                    ),
+                    1 => row_vertices::<1, N>(
+                        ctx,
+                        frame,
+                        normal_map,
+                        &row,
+                        mask,
+                        &mut pos[at..],
+                        nrm,
+                    ),
+                    _ => row_vertices::<2, N>(
+                        ctx,
+                        frame,
+                        normal_map,
+                        &row,
+                        mask,
+                        &mut pos[at..],
+                        nrm,
+                    ),
+                };
+                taken[axis] += n;
+                at += n;
+                boundary += on_faces;
             }
         }
     }
     boundary
+}
+
+/// The crossed edges along one axis that start on node row `(j, k)`.
+struct EdgeRow<'a> {
+    j: usize,
+    k: usize,
+    /// Their crossing parameters, in order (and maybe more after them).
+    ts: &'a [f32],
+    /// Whether the row's edges along this axis lie on the grid's outer faces (the row is on
+    /// one of them, seen across the axis).
+    on_face_row: bool,
+}
+
+/// Writes the vertices of the edges along axis `A` of `row` whose word `w` is `mask(w)`
+/// from `pos[0]` (and `nrm[0]` when not empty) on; returns how many, and how many of them
+/// lie on the grid's outer faces.
+#[inline(always)]
+fn row_vertices<const A: usize, N: Nodes>(
+    ctx: &Ctx<'_, N>,
+    frame: &Frame,
+    normal_map: &DMat3,
+    row: &EdgeRow<'_>,
+    mask: impl Fn(usize) -> u64,
+    pos: &mut [[f32; 3]],
+    nrm: &mut [[f32; 3]],
+) -> (usize, u64) {
+    let nx = ctx.dims[0];
+    let (j, k) = (row.j, row.k);
+    let (o, m) = (frame.origin, frame.axes);
+    // An axis-aligned frame (the usual case) needs one product per coordinate: the same
+    // numbers as the full transform, whose other terms are zero.
+    let aligned = m.x_axis.y == 0.0
+        && m.x_axis.z == 0.0
+        && m.y_axis.x == 0.0
+        && m.y_axis.z == 0.0
+        && m.z_axis.x == 0.0
+        && m.z_axis.y == 0.0;
+    let s = DVec3::new(m.x_axis.x, m.y_axis.y, m.z_axis.z);
+    let yj = (o.y + s.y * j as f64) as f32;
+    let zk = (o.z + s.z * k as f64) as f32;
+    let mut n = 0;
+    let mut on_faces = 0u64;
+    for w in 0..ctx.words {
+        let mut bits = mask(w);
+        while bits != 0 {
+            let i = w * 64 + bits.trailing_zeros() as usize;
+            bits &= bits - 1;
+            let t = row.ts[n];
+            pos[n] = if aligned {
+                let td = t as f64;
+                match A {
+                    0 => [(o.x + s.x * (i as f64 + td)) as f32, yj, zk],
+                    1 => [
+                        (o.x + s.x * i as f64) as f32,
+                        (o.y + s.y * (j as f64 + td)) as f32,
+                        zk,
+                    ],
+                    _ => [
+                        (o.x + s.x * i as f64) as f32,
+                        yj,
+                        (o.z + s.z * (k as f64 + td)) as f32,
+                    ],
+                }
+            } else {
+                let mut p = DVec3::new(i as f64, j as f64, k as f64);
+                p[A] += t as f64;
+                frame.world(p)
+            };
+            if !nrm.is_empty() {
+                let lo = [i, j, k];
+                let mut hi = lo;
+                hi[A] += 1;
+                nrm[n] = grid_normal(ctx, normal_map, lo, hi, t).to_array();
+            }
+            if row.on_face_row || (A != 0 && (i == 0 || i + 1 == nx)) {
+                on_faces += 1;
+            }
+            n += 1;
+        }
+    }
+    (n, on_faces)
 }
 
 /// Central differences at nodes `lo` and `hi`, interpolated at `t` and taken to world
@@ -879,12 +1025,11 @@ fn grid_normal<N: Nodes>(
 }
 
 /// Writes the triangles (and added vertices) of the crossed cells of cell layers in
-/// `layers`.
+/// `layers`; `FLIP` reverses the triangles (for a mirrored frame).
 #[allow(clippy::too_many_arguments)]
-fn slab_cells<N: Nodes>(
+fn slab_cells<const FLIP: bool, N: Nodes>(
     ctx: &Ctx<'_, N>,
     frame: &Frame,
-    flip: bool,
     layers: std::ops::Range<usize>,
     bases: &[u32],
     tri: &mut [[u32; 3]],
@@ -945,7 +1090,8 @@ fn slab_cells<N: Nodes>(
                 // Per stream: the crossed edges before the current word.
                 let mut before = sbase;
                 for w in 0..ncells.div_ceil(64) {
-                    let (corners, mut active) = cell_word(rows, w, ncells);
+                    let cw = cell_word(rows, w, ncells);
+                    let mut active = cw.active;
                     let masks = [
                         ctx.x_edges(rows[0], w),
                         ctx.x_edges(rows[1], w),
@@ -960,7 +1106,7 @@ fn slab_cells<N: Nodes>(
                         let b = active.trailing_zeros() as usize;
                         active &= active - 1;
                         let i = w * 64 + b;
-                        let config = config_at(&corners, b);
+                        let config = config_at(&cw, b);
                         // Every edge's vertex by rank: the stream's crossed edges before
                         // position i, and the one at i for edges at dx = 1. Edges that are
                         // not crossed get unused numbers.
@@ -997,14 +1143,12 @@ fn slab_cells<N: Nodes>(
                                 &cell.tris[..]
                             }
                         };
-                        for t in tris {
-                            let mut g = t.map(|x| ids[x as usize % IDS]);
-                            if flip {
-                                g.swap(1, 2);
-                            }
-                            tri[nt] = g;
-                            nt += 1;
+                        let out = &mut tri[nt..nt + tris.len()];
+                        for (o, t) in out.iter_mut().zip(tris) {
+                            let g = t.map(|x| ids[x as usize % IDS]);
+                            *o = if FLIP { [g[0], g[2], g[1]] } else { g };
                         }
+                        nt += tris.len();
                     }
                     for (b, m) in before.iter_mut().zip(masks) {
                         *b += m.count_ones();

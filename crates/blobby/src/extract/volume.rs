@@ -286,6 +286,22 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
             self.pad_value
         }
     }
+
+    #[inline]
+    fn row_rel(&self, j: usize, k: usize) -> impl Fn(usize) -> f32 + '_ {
+        let p = self.pad;
+        let [nx, ny, nz] = self.size;
+        let (j, k) = (j.wrapping_sub(p), k.wrapping_sub(p));
+        let row: &[T] = if j < ny && k < nz {
+            &self.data[(j + ny * k) * nx..][..nx]
+        } else {
+            &[]
+        };
+        move |i| match row.get(i.wrapping_sub(p)) {
+            Some(&s) => self.rel_of(self.value(s)),
+            None => self.pad_value,
+        }
+    }
 }
 
 #[cfg(test)]
