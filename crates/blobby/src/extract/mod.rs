@@ -189,7 +189,11 @@ struct BrickMesh {
     tris: Vec<[u32; 3]>,
     /// (key, local index) of the vertices this brick owns that lie on its lower faces, sorted.
     shared: Vec<(u64, u32)>,
-    owned: Vec<bool>,
+    /// Per vertex: 0 when this brick owns it, else the brick that does, as the axes along
+    /// which it is the next brick (bit `a`).
+    owner: Vec<u8>,
+    /// How many vertices this brick owns.
+    owned: u32,
     surface_cells: u64,
     boundary_crossings: u64,
 }
@@ -404,7 +408,8 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
         ts: Vec::new(),
         tris: Vec::new(),
         shared: Vec::new(),
-        owned: Vec::new(),
+        owner: Vec::new(),
+        owned: 0,
         surface_cells: 0,
         boundary_crossings: 0,
     };
@@ -421,6 +426,10 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
             .fold(0u16, |m, (i, &v)| m | (((v < 0.0) as u16) << i));
     }
     let xmask = (1u16 << lim[0]) - 1;
+    // The crossed cells of each cell row, counted first so that the brick's arrays are
+    // allocated once at about their size (about one vertex and two triangles a cell).
+    let mut actives = [0u16; BRICK * BRICK];
+    let mut crossed = 0usize;
     for z in 0..lim[2] {
         for y in 0..lim[1] {
             let rows = [
@@ -431,7 +440,30 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
             ];
             let any = rows[0] | rows[1] | rows[2] | rows[3];
             let all = rows[0] & rows[1] & rows[2] & rows[3];
-            let mut active = (any | (any >> 1)) & !(all & (all >> 1)) & xmask;
+            let active = (any | (any >> 1)) & !(all & (all >> 1)) & xmask;
+            actives[y + BRICK * z] = active;
+            crossed += active.count_ones() as usize;
+        }
+    }
+    if crossed == 0 {
+        return None;
+    }
+    let nv = crossed + crossed / 4 + 8;
+    bm.positions.reserve(nv);
+    bm.keys.reserve(nv);
+    bm.ts.reserve(nv);
+    bm.owner.reserve(nv);
+    bm.tris.reserve(2 * crossed + 8);
+    bm.shared.reserve(nv / 2);
+    for z in 0..lim[2] {
+        for y in 0..lim[1] {
+            let rows = [
+                inside[y + n * z],
+                inside[y + 1 + n * z],
+                inside[y + n * (z + 1)],
+                inside[y + 1 + n * (z + 1)],
+            ];
+            let mut active = actives[y + BRICK * z];
             while active != 0 {
                 let x = active.trailing_zeros() as usize;
                 active &= active - 1;
@@ -470,7 +502,7 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
                     bm.positions.push(world(grid, cell_at, p));
                     bm.keys.push(u64::MAX);
                     bm.ts.push(0.0);
-                    bm.owned.push(true);
+                    bm.owner.push(0);
                 }
                 let mut used = 0u16;
                 for t in &w.tris {
@@ -503,12 +535,14 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
                     bm.ts.push(t);
                     // Half-open bricks, except that the last brick along an axis also owns
                     // the grid's last node plane.
-                    let owned = (0..3).all(|a| ln[a] < BRICK || base[a] + ln[a] == cells[a]);
+                    let owner = (0..3).fold(0u8, |m, a| {
+                        m | (((ln[a] == BRICK && base[a] + ln[a] != cells[a]) as u8) << a)
+                    });
                     if (0..3).any(|a| a != axis && (g[a] == 0 || g[a] + 1 == dims[a])) {
                         bm.boundary_crossings += 1;
                     }
-                    bm.owned.push(owned);
-                    if owned && ln.contains(&0) {
+                    bm.owner.push(owner);
+                    if owner == 0 && ln.contains(&0) {
                         bm.shared.push((key, idx));
                     }
                 }
@@ -525,12 +559,13 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
         }
     }
     // Shared entries carry the vertex's rank among the brick's owned vertices.
-    let mut rank = Vec::with_capacity(bm.owned.len());
+    let mut rank = Vec::with_capacity(bm.owner.len());
     let mut r = 0u32;
-    for &o in &bm.owned {
+    for &o in &bm.owner {
         rank.push(r);
-        r += o as u32;
+        r += (o == 0) as u32;
     }
+    bm.owned = r;
     for s in &mut bm.shared {
         s.1 = rank[s.1 as usize];
     }
@@ -547,6 +582,9 @@ fn world(grid: &Grid3, c: [usize; 3], p: Vec3) -> Vec3 {
     (o + i * h).as_vec3()
 }
 
+/// A brick's local-to-global vertex numbers, and its orphans as (key, local index).
+type BrickMap = (Vec<u32>, Vec<(u64, u32)>);
+
 fn merge(
     bricks: &[BrickMesh],
     nb: [u32; 3],
@@ -559,43 +597,35 @@ fn merge(
     let mut slot = vec![u32::MAX; nbu[0] * nbu[1] * nbu[2]];
     let mut offsets = Vec::with_capacity(bricks.len());
     let mut total = 0u64;
+    let mut total_tris = 0usize;
     for (i, b) in bricks.iter().enumerate() {
         let br = b.brick.map(|v| v as usize);
         slot[br[0] + nbu[0] * (br[1] + nbu[1] * br[2])] = i as u32;
         offsets.push(total);
-        total += b.owned.iter().filter(|&&o| o).count() as u64;
+        total += b.owned as u64;
+        total_tris += b.tris.len();
     }
     if total > u32::MAX as u64 {
         return Err(ExtractError::TooManyVertices(total));
     }
-    // Each local vertex: owned (its rank in the brick), found in its owner brick, or an
+    // Each local vertex: owned (its rank in the brick) or found in its owner brick; else an
     // orphan (the owner did not make it: possible only where two bricks' rounding disagrees
-    // about a node on their common face); orphans are shared by key after all bricks.
-    enum Entry {
-        Own(u32),
-        Ref(u32),
-        Orphan(u64),
-    }
-    let dims = grid.dims.map(|d| d as u64);
-    let entries: Vec<Vec<Entry>> = bricks
+    // about a node on their common face), numbered after all bricks' vertices, shared by key.
+    const ORPHAN: u32 = u32::MAX;
+    let mut maps: Vec<BrickMap> = bricks
         .par_iter()
         .zip(offsets.par_iter())
         .map(|(b, &off)| {
             let mut rank = off as u32;
-            let mut out = Vec::with_capacity(b.keys.len());
-            for (i, &key) in b.keys.iter().enumerate() {
-                if b.owned[i] {
-                    out.push(Entry::Own(rank));
+            let mut map = Vec::with_capacity(b.keys.len());
+            let mut orphans = Vec::new();
+            for (i, (&key, &owner)) in b.keys.iter().zip(&b.owner).enumerate() {
+                if owner == 0 {
+                    map.push(rank);
                     rank += 1;
                     continue;
                 }
-                let node = key / 3;
-                let g = [
-                    node % dims[0],
-                    (node / dims[0]) % dims[1],
-                    node / (dims[0] * dims[1]),
-                ];
-                let ob = [0, 1, 2].map(|a| ((g[a] / BRICK as u64) as usize).min(nbu[a] - 1));
+                let ob = [0, 1, 2].map(|a| b.brick[a] as usize + ((owner >> a) & 1) as usize);
                 let oi = slot[ob[0] + nbu[0] * (ob[1] + nbu[1] * ob[2])];
                 let found = bricks.get(oi as usize).and_then(|o| {
                     o.shared
@@ -603,22 +633,18 @@ fn merge(
                         .ok()
                         .map(|k| offsets[oi as usize] as u32 + o.shared[k].1)
                 });
-                out.push(match found {
-                    Some(r) => Entry::Ref(r),
-                    None => Entry::Orphan(key),
-                });
+                map.push(found.unwrap_or(ORPHAN));
+                if found.is_none() {
+                    orphans.push((key, i as u32));
+                }
             }
-            out
+            (map, orphans)
         })
         .collect();
     // Orphans in (key, brick order): the first brick holding a key gives its position.
     let mut orphans: Vec<(u64, usize, usize)> = Vec::new();
-    for (bi, es) in entries.iter().enumerate() {
-        for (li, e) in es.iter().enumerate() {
-            if let Entry::Orphan(k) = e {
-                orphans.push((*k, bi, li));
-            }
-        }
+    for (bi, (_, os)) in maps.iter().enumerate() {
+        orphans.extend(os.iter().map(|&(k, li)| (k, bi, li as usize)));
     }
     orphans.sort_unstable();
     orphans.dedup_by_key(|o| o.0);
@@ -626,37 +652,50 @@ fn merge(
     if total_all > u32::MAX as u64 {
         return Err(ExtractError::TooManyVertices(total_all));
     }
-    let maps: Vec<Vec<u32>> = entries
-        .par_iter()
-        .map(|es| {
-            es.iter()
-                .map(|e| match *e {
-                    Entry::Own(r) | Entry::Ref(r) => r,
-                    Entry::Orphan(k) => {
-                        let i = orphans.partition_point(|o| o.0 < k);
-                        (total + i as u64) as u32
-                    }
-                })
-                .collect()
-        })
-        .collect();
-    drop(entries);
-    let mut mesh = Mesh::new();
-    mesh.positions.reserve(total_all as usize);
-    for b in bricks {
-        for (i, p) in b.positions.iter().enumerate() {
-            if b.owned[i] {
-                mesh.positions.push(p.to_array());
+    if !orphans.is_empty() {
+        maps.par_iter_mut().for_each(|(map, os)| {
+            for &(k, li) in os.iter() {
+                let i = orphans.partition_point(|o| o.0 < k);
+                map[li as usize] = (total + i as u64) as u32;
             }
+        });
+    }
+    // Positions and triangles, each brick into its own part.
+    let mut mesh = Mesh::new();
+    mesh.positions = vec![[0.0; 3]; total_all as usize];
+    mesh.triangles = vec![[0; 3]; total_tris];
+    {
+        let (owned_part, orphan_part) = mesh.positions.split_at_mut(total as usize);
+        let mut pos_parts = Vec::with_capacity(bricks.len());
+        let mut tri_parts = Vec::with_capacity(bricks.len());
+        let (mut pr, mut tr) = (owned_part, &mut mesh.triangles[..]);
+        for b in bricks {
+            let (p, rest) = pr.split_at_mut(b.owned as usize);
+            pr = rest;
+            let (t, rest) = tr.split_at_mut(b.tris.len());
+            tr = rest;
+            pos_parts.push(p);
+            tri_parts.push(t);
+        }
+        bricks
+            .par_iter()
+            .zip(pos_parts)
+            .zip(tri_parts)
+            .zip(&maps)
+            .for_each(|(((b, pos), tri), (map, _))| {
+                let owned = b.positions.iter().zip(&b.owner).filter(|(_, o)| **o == 0);
+                for (dst, (p, _)) in pos.iter_mut().zip(owned) {
+                    *dst = p.to_array();
+                }
+                for (dst, t) in tri.iter_mut().zip(&b.tris) {
+                    *dst = t.map(|r| map[r as usize]);
+                }
+            });
+        for (dst, &(_, bi, li)) in orphan_part.iter_mut().zip(&orphans) {
+            *dst = bricks[bi].positions[li].to_array();
         }
     }
-    for &(_, bi, li) in &orphans {
-        mesh.positions.push(bricks[bi].positions[li].to_array());
-    }
-    for (b, map) in bricks.iter().zip(&maps) {
-        mesh.triangles
-            .extend(b.tris.iter().map(|t| t.map(|r| map[r as usize])));
-    }
+    drop(maps);
     let merge_s = t_merge.elapsed().as_secs_f64();
     let t_normals = std::time::Instant::now();
     // Normals.
@@ -669,7 +708,7 @@ fn merge(
                 .par_iter()
                 .map(|b| {
                     (0..b.keys.len())
-                        .filter(|&i| b.owned[i])
+                        .filter(|&i| b.owner[i] == 0)
                         .map(|i| vertex_normal(src, grid, b, i, mode).to_array())
                         .collect()
                 })
