@@ -53,9 +53,11 @@ fn main() {
         tris = mesh.triangles.len();
         stages = (stats.sample_seconds, stats.polygonize_seconds);
     }
+    let first = times[0];
     times.sort_by(f64::total_cmp);
     println!(
-        "{{\"median\": {:.4}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}}}",
+        "{{\"first\": {:.4}, \"median\": {:.4}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}}}",
+        first,
         times[reps / 2],
         times[0],
         stages.0,

@@ -497,144 +497,183 @@ pub(crate) fn extract_nodes<N: Nodes>(
     let found = AtomicU64::new(0);
     let too_large = AtomicBool::new(false);
     let done = AtomicU64::new(0);
-    let pass1: Vec<(Vec<u64>, SlabEdges, SlabCount)> = state
-        .par_chunks_mut(slab_rows)
-        .zip(offsets.par_chunks_mut(slab_rows))
-        .zip(bases.par_chunks_mut(slab_rows))
+    // Slabs are taken in groups (a few per thread) that keep their crossing parameters in
+    // one array each: a few large arrays, given back to the system when freed, rather than
+    // many small ones that stay in the process's heap (and in its resident memory) while the
+    // mesh is written. The parameters do not depend on the grouping.
+    let group = nslabs
+        .div_ceil(4 * rayon::current_num_threads().max(1))
+        .max(1);
+    let group_rows = slab_rows * group;
+    type SlabOut = (Vec<u64>, SlabCount, [usize; 3]);
+    let pass1: Vec<(Vec<SlabOut>, SlabEdges)> = state
+        .par_chunks_mut(group_rows)
+        .zip(offsets.par_chunks_mut(group_rows))
+        .zip(bases.par_chunks_mut(group_rows))
         .enumerate()
-        .map(|(s, ((st, off), cnt))| {
-            let t0 = Instant::now();
+        .map(|(g, ((gst, goff), gcnt))| {
             let mut e = SlabEdges::default();
-            let mut mixed: Vec<u64> = Vec::new();
-            let mut sc = SlabCount::default();
-            let mut reported = 0u64;
-            if cancelled() {
-                return (mixed, e, sc);
-            }
-            let k0 = s * SLAB;
-            let k1 = (k0 + SLAB).min(nz);
-            // The next slab's first layer is classified too, for this slab's top z edges.
-            let top = (k1 < nz) as usize;
-            let mut cur = vec![0u64; words];
-            // The row before `cur` in its layer, and its state.
-            let mut prev = vec![0u64; words];
-            let mut prev_state = 0u8;
-            CELL.with(|cell| {
-                let mut cell = cell.borrow_mut();
-                for k in k0..k1 + top {
-                    // Stop once the vertices found so far (parameter, position, normal) would
-                    // outgrow the memory limit.
-                    let held = e.xs.len() + e.ys.len() + e.zs.len();
-                    let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
-                        + (held as u64 - reported);
-                    reported = held as u64;
-                    if total.saturating_mul(28) > opts.memory_limit
-                        || too_large.load(Ordering::Relaxed)
-                    {
-                        too_large.store(true, Ordering::Relaxed);
-                        break;
+            let slabs: Vec<SlabOut> = gst
+                .chunks_mut(slab_rows)
+                .zip(goff.chunks_mut(slab_rows))
+                .zip(gcnt.chunks_mut(slab_rows))
+                .enumerate()
+                .map(|(q, ((st, off), cnt))| {
+                    let s = g * group + q;
+                    let t0 = Instant::now();
+                    let mut mixed: Vec<u64> = Vec::new();
+                    let mut sc = SlabCount::default();
+                    let ends = |e: &SlabEdges| [e.xs.len(), e.ys.len(), e.zs.len()];
+                    // Parameters held by earlier slabs of the group, and of this slab's reported.
+                    let before = e.xs.len() + e.ys.len() + e.zs.len();
+                    let mut reported = 0u64;
+                    if cancelled() {
+                        return (mixed, sc, ends(&e));
                     }
-                    for j in 0..ny {
-                        if !nodes.classify(j, k, &mut cur) {
-                            // The extraction fails; cells must not see the value.
-                            bad.store(true, Ordering::Relaxed);
-                            return;
-                        }
-                        let cs = row_state(&cur);
-                        let r = (k - k0) * ny + j;
-                        if k < k1 {
-                            st[r] = cs;
-                            if cs == 2 {
-                                off[r] = (mixed.len() / words) as u32;
-                                mixed.extend_from_slice(&cur);
+                    let k0 = s * SLAB;
+                    let k1 = (k0 + SLAB).min(nz);
+                    // The next slab's first layer is classified too, for this slab's top z edges.
+                    let top = (k1 < nz) as usize;
+                    let mut cur = vec![0u64; words];
+                    // The row before `cur` in its layer, and its state.
+                    let mut prev = vec![0u64; words];
+                    let mut prev_state = 0u8;
+                    CELL.with(|cell| {
+                        let mut cell = cell.borrow_mut();
+                        for k in k0..k1 + top {
+                            // Stop once the vertices found so far (parameter, position, normal) would
+                            // outgrow the memory limit.
+                            let held = e.xs.len() + e.ys.len() + e.zs.len() - before;
+                            let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
+                                + (held as u64 - reported);
+                            reported = held as u64;
+                            if total.saturating_mul(28) > opts.memory_limit
+                                || too_large.load(Ordering::Relaxed)
+                            {
+                                too_large.store(true, Ordering::Relaxed);
+                                break;
+                            }
+                            for j in 0..ny {
+                                if !nodes.classify(j, k, &mut cur) {
+                                    // The extraction fails; cells must not see the value.
+                                    bad.store(true, Ordering::Relaxed);
+                                    return;
+                                }
+                                let cs = row_state(&cur);
+                                let r = (k - k0) * ny + j;
+                                if k < k1 {
+                                    st[r] = cs;
+                                    if cs == 2 {
+                                        off[r] = (mixed.len() / words) as u32;
+                                        mixed.extend_from_slice(&cur);
+                                    }
+                                }
+                                // The bits of row `rr` of this slab, stored or uniform.
+                                let stored = |rr: usize| -> &[u64] {
+                                    if st[rr] == 2 {
+                                        &mixed[off[rr] as usize * words..][..words]
+                                    } else {
+                                        uniform(st[rr])
+                                    }
+                                };
+                                if k < k1 {
+                                    // x edges of this row.
+                                    let here = nodes.row_rel(j, k);
+                                    if cs == 2 {
+                                        let n0 = e.xs.len();
+                                        for_each_bit(
+                                            words,
+                                            |w| x_edge_word(&cur, w, nx),
+                                            |i| {
+                                                e.xs.push(param(here(i), here(i + 1)));
+                                            },
+                                        );
+                                        cnt[r] += (e.xs.len() - n0) as u32;
+                                    }
+                                    // y edges of the row before.
+                                    if j > 0 && (cs == 2 || st[r - 1] != cs) {
+                                        let prev = stored(r - 1);
+                                        let back = nodes.row_rel(j - 1, k);
+                                        let n0 = e.ys.len();
+                                        for_each_bit(
+                                            words,
+                                            |w| prev[w] ^ cur[w],
+                                            |i| {
+                                                e.ys.push(param(back(i), here(i)));
+                                            },
+                                        );
+                                        cnt[r - 1] += (e.ys.len() - n0) as u32;
+                                    }
+                                }
+                                // z edges of the row one layer back.
+                                if k > k0 {
+                                    let rb = r - ny;
+                                    if cs == 2 || st[rb] != cs {
+                                        let below = stored(rb);
+                                        let (lower, here) =
+                                            (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
+                                        let n0 = e.zs.len();
+                                        for_each_bit(
+                                            words,
+                                            |w| below[w] ^ cur[w],
+                                            |i| {
+                                                e.zs.push(param(lower(i), here(i)));
+                                            },
+                                        );
+                                        cnt[rb] += (e.zs.len() - n0) as u32;
+                                    }
+                                }
+                                // Triangles and added vertices of cell row (j - 1, k - 1), whose four
+                                // node rows are now classified.
+                                if k > k0 && j > 0 {
+                                    let r0 = r - ny - 1;
+                                    let states = [st[r0], st[r0 + 1], prev_state, cs];
+                                    if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
+                                        let rows =
+                                            [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
+                                        count_cells(
+                                            nodes,
+                                            &mut cell,
+                                            rule,
+                                            rows,
+                                            j - 1,
+                                            k - 1,
+                                            &mut sc,
+                                        );
+                                    }
+                                }
+                                std::mem::swap(&mut cur, &mut prev);
+                                prev_state = cs;
                             }
                         }
-                        // The bits of row `rr` of this slab, stored or uniform.
-                        let stored = |rr: usize| -> &[u64] {
-                            if st[rr] == 2 {
-                                &mixed[off[rr] as usize * words..][..words]
-                            } else {
-                                uniform(st[rr])
-                            }
-                        };
-                        if k < k1 {
-                            // x edges of this row.
-                            let here = nodes.row_rel(j, k);
-                            if cs == 2 {
-                                let n0 = e.xs.len();
-                                for_each_bit(
-                                    words,
-                                    |w| x_edge_word(&cur, w, nx),
-                                    |i| {
-                                        e.xs.push(param(here(i), here(i + 1)));
-                                    },
-                                );
-                                cnt[r] += (e.xs.len() - n0) as u32;
-                            }
-                            // y edges of the row before.
-                            if j > 0 && (cs == 2 || st[r - 1] != cs) {
-                                let prev = stored(r - 1);
-                                let back = nodes.row_rel(j - 1, k);
-                                let n0 = e.ys.len();
-                                for_each_bit(
-                                    words,
-                                    |w| prev[w] ^ cur[w],
-                                    |i| {
-                                        e.ys.push(param(back(i), here(i)));
-                                    },
-                                );
-                                cnt[r - 1] += (e.ys.len() - n0) as u32;
-                            }
-                        }
-                        // z edges of the row one layer back.
-                        if k > k0 {
-                            let rb = r - ny;
-                            if cs == 2 || st[rb] != cs {
-                                let below = stored(rb);
-                                let (lower, here) = (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
-                                let n0 = e.zs.len();
-                                for_each_bit(
-                                    words,
-                                    |w| below[w] ^ cur[w],
-                                    |i| {
-                                        e.zs.push(param(lower(i), here(i)));
-                                    },
-                                );
-                                cnt[rb] += (e.zs.len() - n0) as u32;
-                            }
-                        }
-                        // Triangles and added vertices of cell row (j - 1, k - 1), whose four
-                        // node rows are now classified.
-                        if k > k0 && j > 0 {
-                            let r0 = r - ny - 1;
-                            let states = [st[r0], st[r0 + 1], prev_state, cs];
-                            if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
-                                let rows = [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
-                                count_cells(nodes, &mut cell, rule, rows, j - 1, k - 1, &mut sc);
-                            }
-                        }
-                        std::mem::swap(&mut cur, &mut prev);
-                        prev_state = cs;
+                    });
+                    sc.rows_vertices = cnt.iter().map(|&c| c as u64).sum();
+                    mixed.shrink_to_fit();
+                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    if let Some(p) = &opts.progress {
+                        p(d, 2 * nslabs as u64);
                     }
-                }
-            });
-            sc.rows_vertices = cnt.iter().map(|&c| c as u64).sum();
-            mixed.shrink_to_fit();
-            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if let Some(p) = &opts.progress {
-                p(d, 2 * nslabs as u64);
-            }
-            sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            (mixed, e, sc)
+                    sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                    (mixed, sc, ends(&e))
+                })
+                .collect();
+            (slabs, e)
         })
         .collect();
     let mut slab_bits = Vec::with_capacity(nslabs);
-    let mut edges = Vec::with_capacity(nslabs);
     let mut slab_counts = Vec::with_capacity(nslabs);
-    for (b, e, c) in pass1 {
-        slab_bits.push(b);
-        edges.push(e);
-        slab_counts.push(c);
+    // Per slab: its group and the ranges of its parameters there.
+    let mut slab_edges = Vec::with_capacity(nslabs);
+    let mut groups = Vec::with_capacity(pass1.len());
+    for (g, (slabs, e)) in pass1.into_iter().enumerate() {
+        let mut start = [0usize; 3];
+        for (b, c, end) in slabs {
+            slab_bits.push(b);
+            slab_counts.push(c);
+            slab_edges.push((g, start, end));
+            start = end;
+        }
+        groups.push(e);
     }
     if bad.load(Ordering::Relaxed) {
         return Err(DenseError::BadValue);
@@ -744,9 +783,15 @@ pub(crate) fn extract_nodes<N: Nodes>(
     // Vertices first: the crossing parameters are freed before the triangles are written.
     let crossings: u64 = vparts
         .into_par_iter()
-        .zip(edges)
+        .zip(&slab_edges)
         .enumerate()
-        .map(|(s, ((epos, enrm), edges))| {
+        .map(|(s, ((epos, enrm), &(g, start, end)))| {
+            let e = &groups[g];
+            let ts = [
+                &e.xs[start[0]..end[0]],
+                &e.ys[start[1]..end[1]],
+                &e.zs[start[2]..end[2]],
+            ];
             if cancelled() {
                 return 0;
             }
@@ -765,13 +810,13 @@ pub(crate) fn extract_nodes<N: Nodes>(
                 with_normals,
                 first_vertex,
                 &bases,
-                &edges,
+                ts,
             );
-            drop(edges);
             poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
             boundary
         })
         .sum();
+    drop(groups);
     cparts
         .into_par_iter()
         .enumerate()
@@ -836,11 +881,10 @@ fn slab_vertices<N: Nodes>(
     with_normals: bool,
     first_vertex: u32,
     bases: &[u32],
-    edges: &SlabEdges,
+    ts: [&[f32]; 3],
 ) -> u64 {
     let [_, ny, nz] = ctx.dims;
     let mut boundary = 0u64;
-    let ts = [&edges.xs, &edges.ys, &edges.zs];
     let mut taken = [0usize; 3];
     for k in layers {
         for j in 0..ny {
@@ -1215,6 +1259,58 @@ mod tests {
     /// The row passes and the brick extractor make the same triangles at the same points,
     /// for both rules, on grids that are and are not multiples of the brick and word sizes,
     /// with ties and with surfaces cut by the grid's boundary.
+    /// Slabs are grouped by the thread count (for their parameter arrays): the mesh is the
+    /// same bytes for any grouping, and the brick extractor's.
+    #[test]
+    fn slab_groups_do_not_change_the_mesh() {
+        let mut rng = Rng(11);
+        let dims = [21usize, 14, 75];
+        let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|x| {
+                let p = Vec3::new(
+                    (x % dims[0]) as f32,
+                    ((x / dims[0]) % dims[1]) as f32,
+                    (x / (dims[0] * dims[1])) as f32,
+                );
+                (p * Vec3::new(0.7, 0.9, 0.3))
+                    .to_array()
+                    .map(f32::sin)
+                    .iter()
+                    .sum::<f32>()
+                    + 0.2 * rng.next()
+            })
+            .collect();
+        let grid = Grid3 {
+            origin: Vec3::new(0.5, -2.0, 1.0),
+            spacing: Vec3::splat(0.5),
+            dims: dims.map(|d| d as u32),
+        };
+        let opts = ExtractOptions {
+            normals: NormalMode::None,
+            ..Default::default()
+        };
+        let src = DenseSource::new(grid, &values).unwrap();
+        let meshes: Vec<Mesh> = [1, 2, 3, 5]
+            .into_iter()
+            .map(|threads| {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap();
+                pool.install(|| extract(&src, &opts).unwrap().0)
+            })
+            .collect();
+        assert!(meshes[0].triangles.len() > 1000);
+        for m in &meshes[1..] {
+            assert_eq!(m.positions, meshes[0].positions);
+            assert_eq!(m.triangles, meshes[0].triangles);
+        }
+        let bricks = extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &opts)
+            .unwrap()
+            .0;
+        assert_eq!(soup(&meshes[0]), soup(&bricks));
+    }
+
     #[test]
     fn row_passes_equal_the_brick_extractor() {
         let mut rng = Rng(5);
