@@ -110,10 +110,6 @@ impl<'a, F: Field + ?Sized> FieldSource<'a, F> {
     }
 }
 
-thread_local! {
-    static POINTS: std::cell::RefCell<Vec<Vec3>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
 impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
     fn grid(&self) -> &Grid3 {
         &self.grid
@@ -127,24 +123,16 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
             return BrickFill::Skip;
         }
         let g = &self.grid;
-        let base = [0, 1, 2].map(|a| b[a] as usize * BRICK);
-        // Taken out of the thread-local for the call, so that a field which itself runs
-        // parallel work (and so may re-enter here on this thread) finds it free.
-        let mut pts = POINTS.with(|p| std::mem::take(&mut *p.borrow_mut()));
-        pts.clear();
-        for z in 0..BRICK_NODES {
-            for y in 0..BRICK_NODES {
-                for x in 0..BRICK_NODES {
-                    // Nodes past the grid are clamped onto its last node.
-                    let i = (base[0] + x).min(g.dims[0] as usize - 1);
-                    let j = (base[1] + y).min(g.dims[1] as usize - 1);
-                    let k = (base[2] + z).min(g.dims[2] as usize - 1);
-                    pts.push(g.position(i as f32, j as f32, k as f32));
-                }
-            }
-        }
-        self.field.values_in(&bx, &pts, out);
-        POINTS.with(|p| *p.borrow_mut() = pts);
+        // The node coordinates along each axis (nodes past the grid are clamped onto its
+        // last node): the nodes are a lattice, the same points as `g.position(i, j, k)`.
+        let axis = |a: usize| -> [f32; BRICK_NODES] {
+            std::array::from_fn(|x| {
+                let i = (b[a] as usize * BRICK + x).min(g.dims[a] as usize - 1);
+                g.origin[a] + i as f32 * g.spacing[a]
+            })
+        };
+        let (xs, ys, zs) = (axis(0), axis(1), axis(2));
+        self.field.values_on_lattice(&bx, &xs, &ys, &zs, out);
         self.evaluated
             .fetch_add(BRICK_LEN as u64, Ordering::Relaxed);
         BrickFill::Filled

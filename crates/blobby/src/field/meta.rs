@@ -518,6 +518,55 @@ impl MetaGroupField {
         sum
     }
 
+    /// [`MetaGroupField::eval_list`] at the nodes of a lattice (see
+    /// [`Field::values_on_lattice`]): for balls, each row takes its distance along y and z
+    /// once, in the same arithmetic as at single points.
+    fn eval_list_lattice(
+        &self,
+        list: impl Iterator<Item = usize>,
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        out: &mut [f32],
+    ) {
+        #[inline(always)]
+        fn ball<K: Fn(f32) -> f32>(
+            e: &Prepared,
+            k: K,
+            xs: &[f32],
+            ys: &[f32],
+            zs: &[f32],
+            out: &mut [f32],
+        ) {
+            let c = e.center;
+            let rows = out.chunks_exact_mut(xs.len());
+            let yz = zs.iter().flat_map(|&z| ys.iter().map(move |&y| (y, z)));
+            for (row, (y, z)) in rows.zip(yz) {
+                let (dy, dz) = (y - c.y, z - c.z);
+                let (dy2, dz2) = (dy * dy, dz * dz);
+                for (o, &x) in row.iter_mut().zip(xs) {
+                    let dx = x - c.x;
+                    // As `(p - c).length_squared()`: (dx² + dy²) + dz².
+                    *o -= e.s * k((dx * dx + dy2 + dz2) * e.inv_r2);
+                }
+            }
+        }
+        out.fill(self.threshold);
+        let mut points = None;
+        for i in list {
+            let e = &self.prep[i];
+            match (e.kind, self.kernel) {
+                (MetaKind::Ball, Kernel::Blender) => ball(e, blender_kernel, xs, ys, zs, out),
+                (MetaKind::Ball, Kernel::Wyvill) => ball(e, wyvill_kernel, xs, ys, zs, out),
+                (MetaKind::Ball, k) => ball(e, |u| k.eval(u).0, xs, ys, zs, out),
+                _ => {
+                    let p = points.get_or_insert_with(|| super::lattice_points(xs, ys, zs));
+                    self.accumulate(e, p, out);
+                }
+            }
+        }
+    }
+
     fn eval_list(&self, list: &[u32], points: &[Vec3], out: &mut [f32]) {
         out.fill(self.threshold);
         for &i in list {
@@ -536,25 +585,8 @@ impl MetaGroupField {
         }
         match (e.kind, self.kernel) {
             // A ball's distance does not depend on its rotation.
-            (MetaKind::Ball, Kernel::Blender) => ball(
-                e,
-                |u| {
-                    let q = (1.0 - u).max(0.0);
-                    q * q * q
-                },
-                points,
-                out,
-            ),
-            (MetaKind::Ball, Kernel::Wyvill) => ball(
-                e,
-                |u| {
-                    let u = u.min(1.0);
-                    let u2 = u * u;
-                    1.0 - 4.0 / 9.0 * u2 * u + 17.0 / 9.0 * u2 - 22.0 / 9.0 * u
-                },
-                points,
-                out,
-            ),
+            (MetaKind::Ball, Kernel::Blender) => ball(e, blender_kernel, points, out),
+            (MetaKind::Ball, Kernel::Wyvill) => ball(e, wyvill_kernel, points, out),
             (MetaKind::Ball, k) => ball(e, |u| k.eval(u).0, points, out),
             (_, k) => {
                 for (o, &p) in out.iter_mut().zip(points) {
@@ -563,6 +595,21 @@ impl MetaGroupField {
             }
         }
     }
+}
+
+/// Blender's kernel of a ball at `u` (squared distance over squared radius).
+#[inline(always)]
+fn blender_kernel(u: f32) -> f32 {
+    let q = (1.0 - u).max(0.0);
+    q * q * q
+}
+
+/// Wyvill's soft-object kernel of a ball at `u`.
+#[inline(always)]
+fn wyvill_kernel(u: f32) -> f32 {
+    let u = u.min(1.0);
+    let u2 = u * u;
+    1.0 - 4.0 / 9.0 * u2 * u + 17.0 / 9.0 * u2 - 22.0 / 9.0 * u
 }
 
 impl Field for MetaGroupField {
@@ -612,6 +659,27 @@ impl Field for MetaGroupField {
         }
     }
 
+    fn values_on_lattice(
+        &self,
+        region: &Aabb,
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        out: &mut [f32],
+    ) {
+        match &self.grid {
+            Some(grid) => GATHER.with(|s| {
+                let mut s = s.borrow_mut();
+                grid.gather(region, &self.prep, &mut s);
+                self.eval_list_lattice(s.iter().map(|&i| i as usize), xs, ys, zs, out);
+            }),
+            None => {
+                let list = (0..self.prep.len()).filter(|&i| self.prep[i].support.overlaps(region));
+                self.eval_list_lattice(list, xs, ys, zs, out);
+            }
+        }
+    }
+
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
         match &self.grid {
             Some(grid) => GATHER.with(|s| {
@@ -624,6 +692,60 @@ impl Field for MetaGroupField {
                 for e in self.prep.iter().filter(|e| e.support.overlaps(region)) {
                     self.accumulate(e, points, out);
                 }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Values on a lattice are the values at its points, exactly: for every kernel, every
+    /// kind of element, positive and negative, with the culling grid (16 elements or more)
+    /// and without.
+    #[test]
+    fn lattice_values_equal_point_values() {
+        let kernels = [
+            Kernel::Blender,
+            Kernel::Wyvill,
+            Kernel::Blinn { blobbiness: 3.0 },
+            Kernel::Osaka,
+            Kernel::InverseSquare { cutoff: 2.0 },
+        ];
+        let kinds = [
+            MetaKind::Ball,
+            MetaKind::Capsule,
+            MetaKind::Plane,
+            MetaKind::Ellipsoid,
+            MetaKind::Cube,
+        ];
+        let xs: Vec<f32> = (0..9).map(|i| -1.3 + 0.31 * i as f32).collect();
+        let ys: Vec<f32> = (0..7).map(|i| -0.9 + 0.27 * i as f32).collect();
+        let zs: Vec<f32> = (0..5).map(|i| -0.7 + 0.33 * i as f32).collect();
+        let region = Aabb::new(Vec3::new(-1.3, -0.9, -0.7), Vec3::new(1.2, 0.8, 0.7));
+        for kernel in kernels {
+            for count in [6usize, 40] {
+                let mut g = MetaGroup::new(kernel, 0.5);
+                for n in 0..count {
+                    let f = n as f32;
+                    let mut e = MetaElement::new(
+                        kinds[n % kinds.len()],
+                        Vec3::new((f * 0.7).sin(), (f * 1.3).cos(), (f * 0.4).sin()) * 0.8,
+                    );
+                    e.radius = 0.5 + 0.1 * (n % 4) as f32;
+                    e.negative = n % 5 == 4;
+                    g.push(e);
+                }
+                let field = g.build();
+                let points = crate::field::lattice_points(&xs, &ys, &zs);
+                let mut at_points = vec![0.0; points.len()];
+                let mut on_lattice = vec![0.0; points.len()];
+                field.values_in(&region, &points, &mut at_points);
+                field.values_on_lattice(&region, &xs, &ys, &zs, &mut on_lattice);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&at_points), bits(&on_lattice), "{kernel:?}, {count}");
+                assert!(at_points.iter().any(|&v| v < 0.0), "{kernel:?}: no inside");
             }
         }
     }

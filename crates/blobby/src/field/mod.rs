@@ -64,6 +64,33 @@ pub trait Field: Send + Sync {
         let _ = region;
         self.values(points, out);
     }
+
+    /// Values at the nodes of a lattice, the points `(xs[i], ys[j], zs[k])` with `i`
+    /// fastest, all inside `region`; `out.len() == xs.len() * ys.len() * zs.len()`. The same
+    /// numbers as [`Field::values_in`] at those points (metaball groups take the distances
+    /// along each axis once per element and row).
+    fn values_on_lattice(
+        &self,
+        region: &Aabb,
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        out: &mut [f32],
+    ) {
+        let points = lattice_points(xs, ys, zs);
+        self.values_in(region, &points, out);
+    }
+}
+
+/// The points of a lattice, `x` fastest.
+pub(crate) fn lattice_points(xs: &[f32], ys: &[f32], zs: &[f32]) -> Vec<Vec3> {
+    let mut points = Vec::with_capacity(xs.len() * ys.len() * zs.len());
+    for &z in zs {
+        for &y in ys {
+            points.extend(xs.iter().map(|&x| Vec3::new(x, y, z)));
+        }
+    }
+    points
 }
 
 /// Smart pointers to fields are fields.
@@ -87,6 +114,16 @@ macro_rules! forward_field {
             }
             fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
                 (**self).values_in(region, points, out)
+            }
+            fn values_on_lattice(
+                &self,
+                region: &Aabb,
+                xs: &[f32],
+                ys: &[f32],
+                zs: &[f32],
+                out: &mut [f32],
+            ) {
+                (**self).values_on_lattice(region, xs, ys, zs, out)
             }
         }
     };
