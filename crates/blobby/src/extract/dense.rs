@@ -361,6 +361,21 @@ fn for_each_bit(words: usize, mask: impl Fn(usize) -> u64, mut f: impl FnMut(usi
     }
 }
 
+/// Pushes onto `out` the crossing parameters of the edges between node rows `a` and `b`
+/// (where their bits differ), from values `lo` to values `hi` (by `i`); returns how many.
+#[inline]
+fn push_between(
+    a: &[u64],
+    b: &[u64],
+    lo: impl Fn(usize) -> f32,
+    hi: impl Fn(usize) -> f32,
+    out: &mut Vec<f32>,
+) -> u32 {
+    let n0 = out.len();
+    for_each_bit(a.len(), |w| a[w] ^ b[w], |i| out.push(param(lo(i), hi(i))));
+    (out.len() - n0) as u32
+}
+
 /// The x-edge crossings of a node row's word `w` (edges past the row's last node clear).
 #[inline]
 fn x_edge_word(row: &[u64], w: usize, nx: usize) -> u64 {
@@ -592,35 +607,24 @@ pub(crate) fn extract_nodes<N: Nodes>(
                                     }
                                     // y edges of the row before.
                                     if j > 0 && (cs == 2 || st[r - 1] != cs) {
-                                        let prev = stored(r - 1);
                                         let back = nodes.row_rel(j - 1, k);
-                                        let n0 = e.ys.len();
-                                        for_each_bit(
-                                            words,
-                                            |w| prev[w] ^ cur[w],
-                                            |i| {
-                                                e.ys.push(param(back(i), here(i)));
-                                            },
+                                        cnt[r - 1] += push_between(
+                                            stored(r - 1),
+                                            &cur,
+                                            back,
+                                            &here,
+                                            &mut e.ys,
                                         );
-                                        cnt[r - 1] += (e.ys.len() - n0) as u32;
                                     }
                                 }
                                 // z edges of the row one layer back.
                                 if k > k0 {
                                     let rb = r - ny;
                                     if cs == 2 || st[rb] != cs {
-                                        let below = stored(rb);
                                         let (lower, here) =
                                             (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
-                                        let n0 = e.zs.len();
-                                        for_each_bit(
-                                            words,
-                                            |w| below[w] ^ cur[w],
-                                            |i| {
-                                                e.zs.push(param(lower(i), here(i)));
-                                            },
-                                        );
-                                        cnt[rb] += (e.zs.len() - n0) as u32;
+                                        cnt[rb] +=
+                                            push_between(stored(rb), &cur, lower, here, &mut e.zs);
                                     }
                                 }
                                 // Triangles and added vertices of cell row (j - 1, k - 1), whose four
@@ -924,34 +928,11 @@ fn slab_vertices<N: Nodes>(
                 } else {
                     &mut [][..]
                 };
+                let (out, nm) = (&mut pos[at..], normal_map);
                 let (n, on_faces) = match axis {
-                    0 => row_vertices::<0, N>(
-                        ctx,
-                        frame,
-                        normal_map,
-                        &row,
-                        mask,
-                        &mut pos[at..],
-                        nrm,
-                    ),
-                    1 => row_vertices::<1, N>(
-                        ctx,
-                        frame,
-                        normal_map,
-                        &row,
-                        mask,
-                        &mut pos[at..],
-                        nrm,
-                    ),
-                    _ => row_vertices::<2, N>(
-                        ctx,
-                        frame,
-                        normal_map,
-                        &row,
-                        mask,
-                        &mut pos[at..],
-                        nrm,
-                    ),
+                    0 => row_vertices::<0, N>(ctx, frame, nm, &row, mask, out, nrm),
+                    1 => row_vertices::<1, N>(ctx, frame, nm, &row, mask, out, nrm),
+                    _ => row_vertices::<2, N>(ctx, frame, nm, &row, mask, out, nrm),
                 };
                 taken[axis] += n;
                 at += n;
@@ -1245,6 +1226,15 @@ mod tests {
         out
     }
 
+    /// The index position of node `x` (x fastest) of a grid of `dims` nodes.
+    fn node_at(dims: [usize; 3], x: usize) -> Vec3 {
+        Vec3::new(
+            (x % dims[0]) as f32,
+            ((x / dims[0]) % dims[1]) as f32,
+            (x / (dims[0] * dims[1])) as f32,
+        )
+    }
+
     struct Rng(u64);
     impl Rng {
         fn next(&mut self) -> f32 {
@@ -1267,11 +1257,7 @@ mod tests {
         let dims = [21usize, 14, 75];
         let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
             .map(|x| {
-                let p = Vec3::new(
-                    (x % dims[0]) as f32,
-                    ((x / dims[0]) % dims[1]) as f32,
-                    (x / (dims[0] * dims[1])) as f32,
-                );
+                let p = node_at(dims, x);
                 (p * Vec3::new(0.7, 0.9, 0.3))
                     .to_array()
                     .map(f32::sin)
@@ -1328,11 +1314,7 @@ mod tests {
                 let c = Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32) * 0.5;
                 let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
                     .map(|x| {
-                        let p = Vec3::new(
-                            (x % dims[0]) as f32,
-                            ((x / dims[0]) % dims[1]) as f32,
-                            (x / (dims[0] * dims[1])) as f32,
-                        );
+                        let p = node_at(dims, x);
                         match variant {
                             // Noisy blobs.
                             0 => (p - c).length() - 0.4 * c.min_element() + 1.5 * rng.next(),

@@ -430,14 +430,17 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
     // allocated once at about their size (about one vertex and two triangles a cell).
     let mut actives = [0u16; BRICK * BRICK];
     let mut crossed = 0usize;
+    let cell_rows = |y: usize, z: usize| {
+        [
+            inside[y + n * z],
+            inside[y + 1 + n * z],
+            inside[y + n * (z + 1)],
+            inside[y + 1 + n * (z + 1)],
+        ]
+    };
     for z in 0..lim[2] {
         for y in 0..lim[1] {
-            let rows = [
-                inside[y + n * z],
-                inside[y + 1 + n * z],
-                inside[y + n * (z + 1)],
-                inside[y + 1 + n * (z + 1)],
-            ];
+            let rows = cell_rows(y, z);
             let any = rows[0] | rows[1] | rows[2] | rows[3];
             let all = rows[0] & rows[1] & rows[2] & rows[3];
             let active = (any | (any >> 1)) & !(all & (all >> 1)) & xmask;
@@ -457,12 +460,7 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
     bm.shared.reserve(nv / 2);
     for z in 0..lim[2] {
         for y in 0..lim[1] {
-            let rows = [
-                inside[y + n * z],
-                inside[y + 1 + n * z],
-                inside[y + n * (z + 1)],
-                inside[y + 1 + n * (z + 1)],
-            ];
+            let rows = cell_rows(y, z);
             let mut active = actives[y + BRICK * z];
             while active != 0 {
                 let x = active.trailing_zeros() as usize;
