@@ -568,6 +568,10 @@ pub(crate) fn extract_nodes<N: Nodes>(
                                 too_large.store(true, Ordering::Relaxed);
                                 break;
                             }
+                            if bad.load(Ordering::Relaxed) {
+                                // Another slab found a value that cannot be meshed.
+                                break;
+                            }
                             for j in 0..ny {
                                 if !nodes.classify(j, k, &mut cur) {
                                     // The extraction fails; cells must not see the value.

@@ -143,10 +143,12 @@ pub struct ExtractStats {
     pub evaluated: u64,
     /// Cells crossed by the surface.
     pub surface_cells: u64,
-    /// Seconds spent filling bricks (sampling the field or converting the volume), summed over
-    /// threads.
+    /// Seconds spent filling bricks (sampling the field), or in the row passes' first pass
+    /// over the samples (classifying them, taking crossing parameters, counting cells and
+    /// triangles), summed over threads.
     pub sample_seconds: f64,
-    /// Seconds spent polygonising cells, summed over threads.
+    /// Seconds spent polygonising cells (row passes: writing vertices and triangles), summed
+    /// over threads.
     pub polygonize_seconds: f64,
     /// Wall-clock seconds of joining the bricks' pieces into one mesh.
     pub merge_seconds: f64,

@@ -523,7 +523,7 @@ impl MetaGroupField {
     /// once, in the same arithmetic as at single points.
     fn eval_list_lattice(
         &self,
-        list: impl Iterator<Item = usize>,
+        list: impl Iterator<Item = usize> + Clone,
         xs: &[f32],
         ys: &[f32],
         zs: &[f32],
@@ -551,18 +551,26 @@ impl MetaGroupField {
                 }
             }
         }
+        debug_assert_eq!(out.len(), xs.len() * ys.len() * zs.len());
         out.fill(self.threshold);
-        let mut points = None;
+        if out.is_empty() {
+            return;
+        }
+        if !list.clone().all(|i| self.prep[i].kind == MetaKind::Ball) {
+            // Other elements are evaluated at the points.
+            super::with_lattice_points(xs, ys, zs, |points| {
+                for i in list {
+                    self.accumulate(&self.prep[i], points, out);
+                }
+            });
+            return;
+        }
         for i in list {
             let e = &self.prep[i];
-            match (e.kind, self.kernel) {
-                (MetaKind::Ball, Kernel::Blender) => ball(e, blender_kernel, xs, ys, zs, out),
-                (MetaKind::Ball, Kernel::Wyvill) => ball(e, wyvill_kernel, xs, ys, zs, out),
-                (MetaKind::Ball, k) => ball(e, |u| k.eval(u).0, xs, ys, zs, out),
-                _ => {
-                    let p = points.get_or_insert_with(|| super::lattice_points(xs, ys, zs));
-                    self.accumulate(e, p, out);
-                }
+            match self.kernel {
+                Kernel::Blender => ball(e, blender_kernel, xs, ys, zs, out),
+                Kernel::Wyvill => ball(e, wyvill_kernel, xs, ys, zs, out),
+                k => ball(e, |u| k.eval(u).0, xs, ys, zs, out),
             }
         }
     }
@@ -701,9 +709,9 @@ impl Field for MetaGroupField {
 mod tests {
     use super::*;
 
-    /// Values on a lattice are the values at its points, exactly: for every kernel, every
-    /// kind of element, positive and negative, with the culling grid (16 elements or more)
-    /// and without.
+    /// Values on a lattice are the values at its points, exactly: for every kernel, balls
+    /// alone (evaluated row by row) and mixed with every other kind of element, positive and
+    /// negative, with the culling grid (16 elements or more) and without.
     #[test]
     fn lattice_values_equal_point_values() {
         let kernels = [
@@ -725,12 +733,17 @@ mod tests {
         let zs: Vec<f32> = (0..5).map(|i| -0.7 + 0.33 * i as f32).collect();
         let region = Aabb::new(Vec3::new(-1.3, -0.9, -0.7), Vec3::new(1.2, 0.8, 0.7));
         for kernel in kernels {
-            for count in [6usize, 40] {
+            for (count, mixed) in [(6usize, false), (40, false), (6, true), (40, true)] {
                 let mut g = MetaGroup::new(kernel, 0.5);
                 for n in 0..count {
                     let f = n as f32;
+                    let kind = if mixed {
+                        kinds[n % kinds.len()]
+                    } else {
+                        MetaKind::Ball
+                    };
                     let mut e = MetaElement::new(
-                        kinds[n % kinds.len()],
+                        kind,
                         Vec3::new((f * 0.7).sin(), (f * 1.3).cos(), (f * 0.4).sin()) * 0.8,
                     );
                     e.radius = 0.5 + 0.1 * (n % 4) as f32;
@@ -738,14 +751,16 @@ mod tests {
                     g.push(e);
                 }
                 let field = g.build();
-                let points = crate::field::lattice_points(&xs, &ys, &zs);
-                let mut at_points = vec![0.0; points.len()];
-                let mut on_lattice = vec![0.0; points.len()];
-                field.values_in(&region, &points, &mut at_points);
+                let mut at_points = vec![0.0; xs.len() * ys.len() * zs.len()];
+                let mut on_lattice = vec![0.0; at_points.len()];
+                crate::field::with_lattice_points(&xs, &ys, &zs, |points| {
+                    field.values_in(&region, points, &mut at_points)
+                });
                 field.values_on_lattice(&region, &xs, &ys, &zs, &mut on_lattice);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(bits(&at_points), bits(&on_lattice), "{kernel:?}, {count}");
-                assert!(at_points.iter().any(|&v| v < 0.0), "{kernel:?}: no inside");
+                let what = format!("{kernel:?}, {count} elements, mixed {mixed}");
+                assert_eq!(bits(&at_points), bits(&on_lattice), "{what}");
+                assert!(at_points.iter().any(|&v| v < 0.0), "{what}: no inside");
             }
         }
     }

@@ -77,20 +77,26 @@ pub trait Field: Send + Sync {
         zs: &[f32],
         out: &mut [f32],
     ) {
-        let points = lattice_points(xs, ys, zs);
-        self.values_in(region, &points, out);
+        with_lattice_points(xs, ys, zs, |points| self.values_in(region, points, out));
     }
 }
 
-/// The points of a lattice, `x` fastest.
-pub(crate) fn lattice_points(xs: &[f32], ys: &[f32], zs: &[f32]) -> Vec<Vec3> {
-    let mut points = Vec::with_capacity(xs.len() * ys.len() * zs.len());
-    for &z in zs {
-        for &y in ys {
-            points.extend(xs.iter().map(|&x| Vec3::new(x, y, z)));
+/// Calls `f` with the points of a lattice, `x` fastest, in a reused buffer.
+pub(crate) fn with_lattice_points<R>(
+    xs: &[f32],
+    ys: &[f32],
+    zs: &[f32],
+    f: impl FnOnce(&[Vec3]) -> R,
+) -> R {
+    ops::with_vec3(xs.len() * ys.len() * zs.len(), |points| {
+        let yz = zs.iter().flat_map(|&z| ys.iter().map(move |&y| (y, z)));
+        for (row, (y, z)) in points.chunks_exact_mut(xs.len().max(1)).zip(yz) {
+            for (p, &x) in row.iter_mut().zip(xs) {
+                *p = Vec3::new(x, y, z);
+            }
         }
-    }
-    points
+        f(points)
+    })
 }
 
 /// Smart pointers to fields are fields.

@@ -21,7 +21,9 @@ fn with_f32<R>(n: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
     r
 }
 
-fn with_vec3<R>(n: usize, f: impl FnOnce(&mut [Vec3]) -> R) -> R {
+/// Calls `f` with a buffer of `n` points from this thread's pool (re-entrant: a nested call
+/// takes another buffer).
+pub(super) fn with_vec3<R>(n: usize, f: impl FnOnce(&mut [Vec3]) -> R) -> R {
     let mut v = VEC3_POOL.with(|p| p.borrow_mut().pop()).unwrap_or_default();
     v.resize(n, Vec3::ZERO);
     let r = f(&mut v[..n]);

@@ -550,6 +550,16 @@ impl Field for WithBounds {
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
         self.inner.values_in(region, points, out)
     }
+    fn values_on_lattice(
+        &self,
+        region: &Aabb,
+        xs: &[f32],
+        ys: &[f32],
+        zs: &[f32],
+        out: &mut [f32],
+    ) {
+        self.inner.values_on_lattice(region, xs, ys, zs, out)
+    }
 }
 
 /// The field of an empty scene: outside everywhere.
