@@ -7,7 +7,7 @@
 //! whose range contains zero, with [`Field::values_in`] so that a metaball group visits only
 //! the elements that reach the brick: the cost grows with the surface area, not the grid volume.
 
-use crate::field::{Aabb, Field};
+use crate::field::{Aabb, Field, Lattice};
 use crate::grid::Grid3;
 use glam::Vec3;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -132,7 +132,12 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
             })
         };
         let (xs, ys, zs) = (axis(0), axis(1), axis(2));
-        self.field.values_on_lattice(&bx, &xs, &ys, &zs, out);
+        let lattice = Lattice {
+            xs: &xs,
+            ys: &ys,
+            zs: &zs,
+        };
+        self.field.values_on_lattice(&bx, &lattice, out);
         self.evaluated
             .fetch_add(BRICK_LEN as u64, Ordering::Relaxed);
         BrickFill::Filled

@@ -16,7 +16,7 @@
 //! `s = min(stiffness, 10)`, negated for a negative element) a scene made in Blender gives the
 //! same surface. An isolated ball's surface is at `radius * sqrt(1 - (threshold/s)^(1/3))`.
 
-use super::{Aabb, Field, Interval};
+use super::{Aabb, Field, Interval, Lattice};
 use glam::{Mat3, Quat, Vec3};
 use std::cell::RefCell;
 
@@ -524,24 +524,14 @@ impl MetaGroupField {
     fn eval_list_lattice(
         &self,
         list: impl Iterator<Item = usize> + Clone,
-        xs: &[f32],
-        ys: &[f32],
-        zs: &[f32],
+        lattice: &Lattice<'_>,
         out: &mut [f32],
     ) {
         #[inline(always)]
-        fn ball<K: Fn(f32) -> f32>(
-            e: &Prepared,
-            k: K,
-            xs: &[f32],
-            ys: &[f32],
-            zs: &[f32],
-            out: &mut [f32],
-        ) {
+        fn ball<K: Fn(f32) -> f32>(e: &Prepared, k: K, lattice: &Lattice<'_>, out: &mut [f32]) {
             let c = e.center;
-            let rows = out.chunks_exact_mut(xs.len());
-            let yz = zs.iter().flat_map(|&z| ys.iter().map(move |&y| (y, z)));
-            for (row, (y, z)) in rows.zip(yz) {
+            let xs = lattice.xs;
+            for (row, (y, z)) in out.chunks_exact_mut(xs.len()).zip(lattice.rows()) {
                 let (dy, dz) = (y - c.y, z - c.z);
                 let (dy2, dz2) = (dy * dy, dz * dz);
                 for (o, &x) in row.iter_mut().zip(xs) {
@@ -551,14 +541,14 @@ impl MetaGroupField {
                 }
             }
         }
-        debug_assert_eq!(out.len(), xs.len() * ys.len() * zs.len());
+        debug_assert_eq!(out.len(), lattice.len());
         out.fill(self.threshold);
         if out.is_empty() {
             return;
         }
         if !list.clone().all(|i| self.prep[i].kind == MetaKind::Ball) {
             // Other elements are evaluated at the points.
-            super::with_lattice_points(xs, ys, zs, |points| {
+            lattice.with_points(|points| {
                 for i in list {
                     self.accumulate(&self.prep[i], points, out);
                 }
@@ -568,9 +558,9 @@ impl MetaGroupField {
         for i in list {
             let e = &self.prep[i];
             match self.kernel {
-                Kernel::Blender => ball(e, blender_kernel, xs, ys, zs, out),
-                Kernel::Wyvill => ball(e, wyvill_kernel, xs, ys, zs, out),
-                k => ball(e, |u| k.eval(u).0, xs, ys, zs, out),
+                Kernel::Blender => ball(e, blender_kernel, lattice, out),
+                Kernel::Wyvill => ball(e, wyvill_kernel, lattice, out),
+                k => ball(e, |u| k.eval(u).0, lattice, out),
             }
         }
     }
@@ -667,23 +657,16 @@ impl Field for MetaGroupField {
         }
     }
 
-    fn values_on_lattice(
-        &self,
-        region: &Aabb,
-        xs: &[f32],
-        ys: &[f32],
-        zs: &[f32],
-        out: &mut [f32],
-    ) {
+    fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
         match &self.grid {
             Some(grid) => GATHER.with(|s| {
                 let mut s = s.borrow_mut();
                 grid.gather(region, &self.prep, &mut s);
-                self.eval_list_lattice(s.iter().map(|&i| i as usize), xs, ys, zs, out);
+                self.eval_list_lattice(s.iter().map(|&i| i as usize), lattice, out);
             }),
             None => {
                 let list = (0..self.prep.len()).filter(|&i| self.prep[i].support.overlaps(region));
-                self.eval_list_lattice(list, xs, ys, zs, out);
+                self.eval_list_lattice(list, lattice, out);
             }
         }
     }
@@ -753,10 +736,13 @@ mod tests {
                 let field = g.build();
                 let mut at_points = vec![0.0; xs.len() * ys.len() * zs.len()];
                 let mut on_lattice = vec![0.0; at_points.len()];
-                crate::field::with_lattice_points(&xs, &ys, &zs, |points| {
-                    field.values_in(&region, points, &mut at_points)
-                });
-                field.values_on_lattice(&region, &xs, &ys, &zs, &mut on_lattice);
+                let lattice = Lattice {
+                    xs: &xs,
+                    ys: &ys,
+                    zs: &zs,
+                };
+                lattice.with_points(|points| field.values_in(&region, points, &mut at_points));
+                field.values_on_lattice(&region, &lattice, &mut on_lattice);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 let what = format!("{kernel:?}, {count} elements, mixed {mixed}");
                 assert_eq!(bits(&at_points), bits(&on_lattice), "{what}");

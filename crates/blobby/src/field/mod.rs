@@ -65,38 +65,58 @@ pub trait Field: Send + Sync {
         self.values(points, out);
     }
 
-    /// Values at the nodes of a lattice, the points `(xs[i], ys[j], zs[k])` with `i`
-    /// fastest, all inside `region`; `out.len() == xs.len() * ys.len() * zs.len()`. The same
+    /// Values at the nodes of a lattice (see [`Lattice`]), all inside `region`;
+    /// `out.len() == lattice.len()`. The same
     /// numbers as [`Field::values_in`] at those points (metaball groups take the distances
     /// along each axis once per element and row).
-    fn values_on_lattice(
-        &self,
-        region: &Aabb,
-        xs: &[f32],
-        ys: &[f32],
-        zs: &[f32],
-        out: &mut [f32],
-    ) {
-        with_lattice_points(xs, ys, zs, |points| self.values_in(region, points, out));
+    fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
+        lattice.with_points(|points| self.values_in(region, points, out));
     }
 }
 
-/// Calls `f` with the points of a lattice, `x` fastest, in a reused buffer.
-pub(crate) fn with_lattice_points<R>(
-    xs: &[f32],
-    ys: &[f32],
-    zs: &[f32],
-    f: impl FnOnce(&[Vec3]) -> R,
-) -> R {
-    ops::with_vec3(xs.len() * ys.len() * zs.len(), |points| {
-        let yz = zs.iter().flat_map(|&z| ys.iter().map(move |&y| (y, z)));
-        for (row, (y, z)) in points.chunks_exact_mut(xs.len().max(1)).zip(yz) {
-            for (p, &x) in row.iter_mut().zip(xs) {
-                *p = Vec3::new(x, y, z);
+/// The points `(xs[i], ys[j], zs[k])`, `i` fastest: the nodes of a brick.
+#[derive(Clone, Copy, Debug)]
+pub struct Lattice<'a> {
+    /// Coordinates along x.
+    pub xs: &'a [f32],
+    /// Coordinates along y.
+    pub ys: &'a [f32],
+    /// Coordinates along z.
+    pub zs: &'a [f32],
+}
+
+impl Lattice<'_> {
+    /// The number of points.
+    pub fn len(&self) -> usize {
+        self.xs.len() * self.ys.len() * self.zs.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The `(y, z)` of each row of points, in order.
+    pub fn rows(&self) -> impl Iterator<Item = (f32, f32)> + '_ {
+        self.zs
+            .iter()
+            .flat_map(|&z| self.ys.iter().map(move |&y| (y, z)))
+    }
+
+    /// Calls `f` with the points, `x` fastest, in a reused buffer.
+    pub(crate) fn with_points<R>(&self, f: impl FnOnce(&[Vec3]) -> R) -> R {
+        ops::with_vec3(self.len(), |points| {
+            for (row, (y, z)) in points
+                .chunks_exact_mut(self.xs.len().max(1))
+                .zip(self.rows())
+            {
+                for (p, &x) in row.iter_mut().zip(self.xs) {
+                    *p = Vec3::new(x, y, z);
+                }
             }
-        }
-        f(points)
-    })
+            f(points)
+        })
+    }
 }
 
 /// Smart pointers to fields are fields.
@@ -121,15 +141,8 @@ macro_rules! forward_field {
             fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
                 (**self).values_in(region, points, out)
             }
-            fn values_on_lattice(
-                &self,
-                region: &Aabb,
-                xs: &[f32],
-                ys: &[f32],
-                zs: &[f32],
-                out: &mut [f32],
-            ) {
-                (**self).values_on_lattice(region, xs, ys, zs, out)
+            fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
+                (**self).values_on_lattice(region, lattice, out)
             }
         }
     };

@@ -3,7 +3,7 @@
 use super::{Bounds, Element, Group, KernelSpec, MAX_RESOLUTION, MAX_STIFFNESS, MeshSettings};
 use super::{Node, Scene, Shape};
 use crate::field::Transformed;
-use crate::field::{Aabb, BoxedField, Csg, CsgOp, Field, Interval, MetaGroupField, Sdf};
+use crate::field::{Aabb, BoxedField, Csg, CsgOp, Field, Interval, Lattice, MetaGroupField, Sdf};
 use glam::{Quat, Vec3};
 use std::collections::HashMap;
 use std::sync::Arc;
@@ -550,15 +550,8 @@ impl Field for WithBounds {
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
         self.inner.values_in(region, points, out)
     }
-    fn values_on_lattice(
-        &self,
-        region: &Aabb,
-        xs: &[f32],
-        ys: &[f32],
-        zs: &[f32],
-        out: &mut [f32],
-    ) {
-        self.inner.values_on_lattice(region, xs, ys, zs, out)
+    fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
+        self.inner.values_on_lattice(region, lattice, out)
     }
 }
 
