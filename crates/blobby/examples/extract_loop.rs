@@ -41,7 +41,8 @@ fn main() {
     let mut times = Vec::with_capacity(reps);
     let mut tris = 0;
     let mut stages = (0.0, 0.0);
-    for _ in 0..reps {
+    let mut first_stages = (0.0, 0.0);
+    for rep in 0..reps {
         let t = Instant::now();
         let (mesh, stats) = pool
             .install(|| extract_volume_stats(&file.volume, iso, &opts))
@@ -52,15 +53,20 @@ fn main() {
         times.push(t.elapsed().as_secs_f64());
         tris = mesh.triangles.len();
         stages = (stats.sample_seconds, stats.polygonize_seconds);
+        if rep == 0 {
+            first_stages = stages;
+        }
     }
     let first = times[0];
     times.sort_by(f64::total_cmp);
     println!(
-        "{{\"first\": {:.4}, \"median\": {:.4}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}}}",
+        "{{\"first\": {:.4}, \"median\": {:.4}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}, \"first_pass1_cpu\": {:.4}, \"first_cells_cpu\": {:.4}}}",
         first,
         times[reps / 2],
         times[0],
         stages.0,
-        stages.1
+        stages.1,
+        first_stages.0,
+        first_stages.1
     );
 }

@@ -774,12 +774,14 @@ pub(crate) trait Voxel: Copy + Send + Sync {
     fn to_f32(self) -> f32;
     /// Min and max of a row as `f64`, ignoring NaN; `None` if the row has no non-NaN value.
     fn row_min_max(row: &[Self]) -> Option<(f64, f64)>;
+    /// The slice itself when `Self` is `f32` (for the row passes' vector compares).
+    fn as_f32s(row: &[Self]) -> Option<&[f32]>;
 }
 
 /// Implements [`Voxel`] for each type, with `$min_max` (over the slice `$row`) as the body
-/// of `row_min_max`.
+/// of `row_min_max` and `$as` (over `$r`) as that of `as_f32s`.
 macro_rules! impl_voxel {
-    ($float:expr; $($t:ty),* ; |$row:ident| $min_max:block) => {
+    ($float:expr; $($t:ty => |$r:ident| $as:expr),* ; |$row:ident| $min_max:block) => {
         $(
             impl Voxel for $t {
                 const FLOAT: bool = $float;
@@ -792,12 +794,19 @@ macro_rules! impl_voxel {
                     self as f32
                 }
                 fn row_min_max($row: &[Self]) -> Option<(f64, f64)> $min_max
+                #[inline]
+                fn as_f32s($r: &[Self]) -> Option<&[f32]> {
+                    $as
+                }
             }
         )*
     };
 }
 
-impl_voxel!(false; u8, i8, u16, i16, u32, i32, u64, i64; |row| {
+impl_voxel!(false;
+    u8 => |_r| None, i8 => |_r| None, u16 => |_r| None, i16 => |_r| None,
+    u32 => |_r| None, i32 => |_r| None, u64 => |_r| None, i64 => |_r| None;
+    |row| {
     if row.is_empty() {
         return None;
     }
@@ -807,7 +816,7 @@ impl_voxel!(false; u8, i8, u16, i16, u32, i32, u64, i64; |row| {
     Some((lo.to_f64(), hi.to_f64()))
 });
 
-impl_voxel!(true; f32, f64; |row| {
+impl_voxel!(true; f32 => |r| Some(r), f64 => |_r| None; |row| {
     // `min`/`max` return the non-NaN operand, so NaNs drop out; an all-NaN row leaves
     // lo > hi.
     let (lo, hi) = row.iter().fold(

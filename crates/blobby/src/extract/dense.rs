@@ -81,6 +81,46 @@ pub(crate) fn pack64<T: Copy>(vals: &[T], inside: impl Fn(T) -> bool) -> u64 {
     m
 }
 
+/// Bit `b` set when `vals[b] < t` (`below`) or `vals[b] > t` (not `below`), for up to 64
+/// values: [`pack64`] for 32-bit floats, four compares and one sign-mask move per four values
+/// where SSE is there.
+#[inline]
+pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool) -> u64 {
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse"))]
+    {
+        use safe_arch::{cmp_gt_mask_m128, cmp_lt_mask_m128, load_unaligned_m128};
+        use safe_arch::{move_mask_m128, set_splat_m128};
+        let tv = set_splat_m128(t);
+        let quads = vals.chunks_exact(4);
+        let rest = quads.remainder();
+        let mut m = 0u64;
+        let mut n = 0;
+        for q in quads {
+            let v = load_unaligned_m128(q.try_into().unwrap_or(&[0.0; 4]));
+            let c = if below {
+                cmp_lt_mask_m128(v, tv)
+            } else {
+                cmp_gt_mask_m128(v, tv)
+            };
+            m |= (move_mask_m128(c) as u64) << n;
+            n += 4;
+        }
+        for &v in rest {
+            m |= (if below { v < t } else { v > t } as u64) << n;
+            n += 1;
+        }
+        m
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse")))]
+    {
+        if below {
+            pack64(vals, |v| v < t)
+        } else {
+            pack64(vals, |v| v > t)
+        }
+    }
+}
+
 /// Inside bits of a row of values, starting at bit `offset` (0 or 1) of `out`.
 #[inline]
 pub(crate) fn pack_row<T: Copy>(
@@ -89,8 +129,19 @@ pub(crate) fn pack_row<T: Copy>(
     out: &mut [u64],
     inside: impl Fn(T) -> bool + Copy,
 ) {
+    pack_row_with(row, offset, out, |chunk| pack64(chunk, inside));
+}
+
+/// [`pack_row`] with `pack` making the bits of each 64 values.
+#[inline]
+pub(crate) fn pack_row_with<T: Copy>(
+    row: &[T],
+    offset: usize,
+    out: &mut [u64],
+    pack: impl Fn(&[T]) -> u64,
+) {
     for (w, chunk) in row.chunks(64).enumerate() {
-        let m = pack64(chunk, inside);
+        let m = pack(chunk);
         if offset == 0 {
             out[w] = m;
         } else {
@@ -116,7 +167,7 @@ impl Nodes for RelNodes<'_> {
     fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool {
         let nx = self.dims[0];
         let row = &self.values[(j + self.dims[1] * k) * nx..][..nx];
-        pack_row(row, 0, out, |v| v < 0.0);
+        pack_row_with(row, 0, out, |c| pack64_f32(c, 0.0, true));
         row.iter().fold(true, |ok, v| ok & v.is_finite())
     }
 
@@ -1320,6 +1371,40 @@ mod tests {
             .unwrap()
             .0;
         assert_eq!(soup(&meshes[0]), soup(&bricks));
+    }
+
+    /// The vector compares give the bits of the scalar ones: ties, signed zeros, infinities,
+    /// short chunks, both directions.
+    #[test]
+    fn vector_pack_equals_scalar_pack() {
+        use super::{pack64, pack64_f32};
+        let mut rng = Rng(3);
+        let special = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            1e-40,
+        ];
+        for len in [0usize, 1, 3, 4, 5, 31, 63, 64] {
+            for round in 0..20 {
+                let vals: Vec<f32> = (0..len)
+                    .map(|i| {
+                        if (i + round) % 3 == 0 {
+                            special[(i + round) % special.len()]
+                        } else {
+                            (rng.next() * 4.0).round() * 0.25
+                        }
+                    })
+                    .collect();
+                for t in [0.0f32, 0.5, -0.25] {
+                    assert_eq!(pack64_f32(&vals, t, true), pack64(&vals, |v| v < t));
+                    assert_eq!(pack64_f32(&vals, t, false), pack64(&vals, |v| v > t));
+                }
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Isosurfaces of scalar volumes, in world coordinates.
 
-use super::dense::{self, DenseError, Frame, Nodes, pack_row};
+use super::dense::{self, DenseError, Frame, Nodes, pack_row, pack_row_with, pack64_f32};
 use super::{ExtractError, ExtractOptions, ExtractStats, NormalMode};
 use crate::grid::Grid3;
 use crate::mesh::Mesh;
@@ -259,11 +259,12 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
         }
         let row = &self.data[((j - p) + ny * (k - p)) * nx..][..nx];
         let t = self.threshold;
-        match (self.rescale.is_some(), self.above) {
-            (false, true) => pack_row(row, p, out, |s| s.to_f32() > t),
-            (false, false) => pack_row(row, p, out, |s| s.to_f32() < t),
-            (true, true) => pack_row(row, p, out, |s| self.value(s) > t),
-            (true, false) => pack_row(row, p, out, |s| self.value(s) < t),
+        match (self.rescale.is_some(), self.above, T::as_f32s(row)) {
+            (false, above, Some(row)) => pack_row_with(row, p, out, |c| pack64_f32(c, t, !above)),
+            (false, true, _) => pack_row(row, p, out, |s| s.to_f32() > t),
+            (false, false, _) => pack_row(row, p, out, |s| s.to_f32() < t),
+            (true, true, _) => pack_row(row, p, out, |s| self.value(s) > t),
+            (true, false, _) => pack_row(row, p, out, |s| self.value(s) < t),
         }
         if T::FLOAT || self.rescale.is_some() {
             // NaN fails the comparison too.
