@@ -774,12 +774,20 @@ pub(crate) trait Voxel: Copy + Send + Sync {
     fn to_f32(self) -> f32;
     /// Min and max of a row as `f64`, ignoring NaN; `None` if the row has no non-NaN value.
     fn row_min_max(row: &[Self]) -> Option<(f64, f64)>;
-    /// The slice itself when `Self` is `f32` (for the row passes' vector compares).
-    fn as_f32s(row: &[Self]) -> Option<&[f32]>;
+    /// The slice as one of the types the row passes compare with vector instructions.
+    fn lanes(row: &[Self]) -> Lanes<'_>;
+}
+
+/// A row of samples of a type with vector compares in the row passes, or not.
+pub(crate) enum Lanes<'a> {
+    F32(&'a [f32]),
+    I16(&'a [i16]),
+    U16(&'a [u16]),
+    Other,
 }
 
 /// Implements [`Voxel`] for each type, with `$min_max` (over the slice `$row`) as the body
-/// of `row_min_max` and `$as` (over `$r`) as that of `as_f32s`.
+/// of `row_min_max` and `$as` (over `$r`) as that of `lanes`.
 macro_rules! impl_voxel {
     ($float:expr; $($t:ty => |$r:ident| $as:expr),* ; |$row:ident| $min_max:block) => {
         $(
@@ -795,7 +803,7 @@ macro_rules! impl_voxel {
                 }
                 fn row_min_max($row: &[Self]) -> Option<(f64, f64)> $min_max
                 #[inline]
-                fn as_f32s($r: &[Self]) -> Option<&[f32]> {
+                fn lanes($r: &[Self]) -> Lanes<'_> {
                     $as
                 }
             }
@@ -804,8 +812,9 @@ macro_rules! impl_voxel {
 }
 
 impl_voxel!(false;
-    u8 => |_r| None, i8 => |_r| None, u16 => |_r| None, i16 => |_r| None,
-    u32 => |_r| None, i32 => |_r| None, u64 => |_r| None, i64 => |_r| None;
+    u8 => |_r| Lanes::Other, i8 => |_r| Lanes::Other, u16 => |r| Lanes::U16(r),
+    i16 => |r| Lanes::I16(r), u32 => |_r| Lanes::Other, i32 => |_r| Lanes::Other,
+    u64 => |_r| Lanes::Other, i64 => |_r| Lanes::Other;
     |row| {
     if row.is_empty() {
         return None;
@@ -816,7 +825,7 @@ impl_voxel!(false;
     Some((lo.to_f64(), hi.to_f64()))
 });
 
-impl_voxel!(true; f32 => |r| Some(r), f64 => |_r| None; |row| {
+impl_voxel!(true; f32 => |r| Lanes::F32(r), f64 => |_r| Lanes::Other; |row| {
     // `min`/`max` return the non-NaN operand, so NaNs drop out; an all-NaN row leaves
     // lo > hi.
     let (lo, hi) = row.iter().fold(

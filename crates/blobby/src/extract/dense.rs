@@ -121,6 +121,75 @@ pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool) -> u64 {
     }
 }
 
+/// 16-bit integer samples for [`pack64_16`]: their order-preserving map to `i16`.
+pub(crate) trait Lane16: Copy {
+    /// `self` moved into `i16`'s range, order kept (`u16`: minus 32768).
+    fn biased(self) -> i16;
+    /// Eight samples, [`Lane16::biased`], in a vector.
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    fn load(q: [Self; 8]) -> safe_arch::m128i;
+}
+
+impl Lane16 for i16 {
+    #[inline]
+    fn biased(self) -> i16 {
+        self
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    #[inline]
+    fn load(q: [i16; 8]) -> safe_arch::m128i {
+        q.into()
+    }
+}
+
+impl Lane16 for u16 {
+    #[inline]
+    fn biased(self) -> i16 {
+        (self ^ 0x8000) as i16
+    }
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    #[inline]
+    fn load(q: [u16; 8]) -> safe_arch::m128i {
+        safe_arch::bitxor_m128i(q.into(), safe_arch::set_splat_i16_m128i(i16::MIN))
+    }
+}
+
+/// Bit `b` set when `lo <= vals[b].biased() <= hi`, for up to 64 samples: two compares per
+/// eight samples and one byte-mask move per sixteen where SSE2 is there.
+#[inline]
+pub(crate) fn pack64_16<T: Lane16>(vals: &[T], lo: i16, hi: i16) -> u64 {
+    let scalar = |v: T| (lo..=hi).contains(&v.biased());
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
+    {
+        use safe_arch::{bitor_m128i, cmp_gt_mask_i16_m128i, move_mask_i8_m128i};
+        use safe_arch::{pack_i16_to_i8_m128i, set_splat_i16_m128i};
+        let (lov, hiv) = (set_splat_i16_m128i(lo), set_splat_i16_m128i(hi));
+        // The mask of the samples outside [lo, hi].
+        let outside = |q: &[T]| {
+            let v = T::load(std::array::from_fn(|i| q[i]));
+            bitor_m128i(cmp_gt_mask_i16_m128i(lov, v), cmp_gt_mask_i16_m128i(v, hiv))
+        };
+        let sixteens = vals.chunks_exact(16);
+        let rest = sixteens.remainder();
+        let mut m = 0u64;
+        let mut n = 0;
+        for q in sixteens {
+            let out = pack_i16_to_i8_m128i(outside(&q[..8]), outside(&q[8..]));
+            m |= (!move_mask_i8_m128i(out) as u64 & 0xffff) << n;
+            n += 16;
+        }
+        for &v in rest {
+            m |= (scalar(v) as u64) << n;
+            n += 1;
+        }
+        m
+    }
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse2")))]
+    {
+        pack64(vals, scalar)
+    }
+}
+
 /// Inside bits of a row of values, starting at bit `offset` (0 or 1) of `out`.
 #[inline]
 pub(crate) fn pack_row<T: Copy>(

@@ -1,10 +1,12 @@
 //! Isosurfaces of scalar volumes, in world coordinates.
 
-use super::dense::{self, DenseError, Frame, Nodes, pack_row, pack_row_with, pack64_f32};
+use super::dense::{
+    self, DenseError, Frame, Nodes, pack_row, pack_row_with, pack64_16, pack64_f32,
+};
 use super::{ExtractError, ExtractOptions, ExtractStats, NormalMode};
 use crate::grid::Grid3;
 use crate::mesh::Mesh;
-use crate::volume::{Volume, Voxel, with_data};
+use crate::volume::{Lanes, Volume, Voxel, with_data};
 use glam::{DMat3, DVec3};
 
 /// Which side of the iso level is inside.
@@ -173,6 +175,11 @@ struct VolumeNodes<'a, T: Voxel> {
     threshold: f32,
     above: bool,
     limit: f32,
+    /// For 16-bit integer samples: the inside ones, as an interval of their
+    /// [`dense::Lane16::biased`] values (empty when `lo > hi`).
+    ints: Option<(i16, i16)>,
+    /// Whether rows are checked sample by sample for values that cannot be meshed.
+    row_check: bool,
 }
 
 impl<'a, T: Voxel> VolumeNodes<'a, T> {
@@ -199,9 +206,59 @@ impl<'a, T: Voxel> VolumeNodes<'a, T> {
             threshold: 0.0,
             above: sign > 0.0,
             limit: limit as f32,
+            ints: None,
+            row_check: T::FLOAT || vol.is_rescaled(),
         };
         n.threshold = n.find_threshold();
+        n.ints = n.int_interval();
         n
+    }
+
+    /// For 16-bit integer samples, the interval of [`VolumeNodes::ints`]. The (rescaled) value
+    /// is monotone in the sample (roundings keep order), so the samples that pass the
+    /// threshold test are a prefix or a suffix of the type's range, found by bisection with
+    /// the test itself. Also clears `row_check` when the range's ends are within the limit.
+    fn int_interval(&mut self) -> Option<(i16, i16)> {
+        let (min, max, bias) = match T::lanes(&self.data[..0]) {
+            Lanes::I16(_) => (i16::MIN as i32, i16::MAX as i32, 0),
+            Lanes::U16(_) => (0, u16::MAX as i32, 1 << 15),
+            _ => return None,
+        };
+        // [`VolumeNodes::value`] of sample `s` (exact: 16-bit integers are f32 and f64).
+        let value = |s: i32| match self.rescale {
+            Some([slope, intercept]) => (s as f64 * slope + intercept) as f32,
+            None => s as f32,
+        };
+        let t = self.threshold;
+        let inside = |s: i32| {
+            if self.above {
+                value(s) > t
+            } else {
+                value(s) < t
+            }
+        };
+        // The boundary between the ends `lo` (test `!at_lo`) and `hi`, by bisection.
+        let split = |mut lo: i32, mut hi: i32, at_lo: bool| {
+            while hi - lo > 1 {
+                let mid = lo + (hi - lo) / 2;
+                if inside(mid) == at_lo {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            (lo, hi)
+        };
+        let (lo, hi) = match (inside(min), inside(max)) {
+            (true, true) => (min, max),
+            (false, false) => (max, min),
+            (false, true) => (split(min, max, false).1, max),
+            (true, false) => (min, split(min, max, true).0),
+        };
+        if self.rescale.is_some() && [min, max].iter().all(|&s| value(s).abs() <= self.limit) {
+            self.row_check = false;
+        }
+        Some(((lo - bias) as i16, (hi - bias) as i16))
     }
 
     /// The sample as f32, rescaled, exactly as [`Volume::get_f32`] gives it.
@@ -259,14 +316,22 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
         }
         let row = &self.data[((j - p) + ny * (k - p)) * nx..][..nx];
         let t = self.threshold;
-        match (self.rescale.is_some(), self.above, T::as_f32s(row)) {
-            (false, above, Some(row)) => pack_row_with(row, p, out, |c| pack64_f32(c, t, !above)),
-            (false, true, _) => pack_row(row, p, out, |s| s.to_f32() > t),
-            (false, false, _) => pack_row(row, p, out, |s| s.to_f32() < t),
-            (true, true, _) => pack_row(row, p, out, |s| self.value(s) > t),
-            (true, false, _) => pack_row(row, p, out, |s| self.value(s) < t),
+        match (self.ints, self.rescale.is_some(), self.above, T::lanes(row)) {
+            (Some((lo, hi)), _, _, Lanes::I16(r)) => {
+                pack_row_with(r, p, out, |c| pack64_16(c, lo, hi))
+            }
+            (Some((lo, hi)), _, _, Lanes::U16(r)) => {
+                pack_row_with(r, p, out, |c| pack64_16(c, lo, hi))
+            }
+            (_, false, above, Lanes::F32(r)) => {
+                pack_row_with(r, p, out, |c| pack64_f32(c, t, !above))
+            }
+            (_, false, true, _) => pack_row(row, p, out, |s| s.to_f32() > t),
+            (_, false, false, _) => pack_row(row, p, out, |s| s.to_f32() < t),
+            (_, true, true, _) => pack_row(row, p, out, |s| self.value(s) > t),
+            (_, true, false, _) => pack_row(row, p, out, |s| self.value(s) < t),
         }
-        if T::FLOAT || self.rescale.is_some() {
+        if self.row_check {
             // NaN fails the comparison too.
             let lim = self.limit;
             row.iter()
@@ -403,6 +468,58 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The vector classification of 16-bit samples (an interval of sample values found by
+    /// bisection) agrees with the scalar test on every sample value, with and without
+    /// rescales (increasing and decreasing), inside above and below, and levels at, between
+    /// and beyond the samples' values.
+    #[test]
+    fn sixteen_bit_rows_classify_exactly() {
+        fn check<T: Voxel + Copy>(all: Vec<T>, cases: &[(f64, f64, [f64; 2])])
+        where
+            crate::volume::VolumeData: From<Vec<T>>,
+        {
+            let dims = [256usize, 256, 1];
+            for &(iso, sign, [slope, intercept]) in cases {
+                let mut vol = Volume::new(dims, all.clone()).unwrap();
+                if [slope, intercept] != [1.0, 0.0] {
+                    vol = vol.with_rescale(slope, intercept);
+                }
+                let n = VolumeNodes::new(&all[..], &vol, dims, 0, sign, iso, 1.0, 1e30);
+                assert!(n.ints.is_some());
+                let mut bits = [0u64; 4];
+                for j in 0..dims[1] {
+                    assert!(n.classify(j, 0, &mut bits));
+                    for i in 0..dims[0] {
+                        let inside = n.rel(i, j, 0) < 0.0;
+                        let bit = bits[i / 64] >> (i % 64) & 1 == 1;
+                        assert_eq!(
+                            bit,
+                            inside,
+                            "iso {iso} sign {sign} rescale {slope} {intercept}: sample {:?}",
+                            i + 256 * j
+                        );
+                    }
+                }
+            }
+        }
+        let cases = [
+            (300.0, 1.0, [1.0, 0.0]),
+            (300.5, -1.0, [1.0, 0.0]),
+            (-1024.0, 1.0, [1.0, 0.0]),
+            (-40000.0, 1.0, [1.0, 0.0]),
+            (-40000.0, -1.0, [1.0, 0.0]),
+            (40000.0, 1.0, [1.0, 0.0]),
+            (70000.0, -1.0, [1.0, 0.0]),
+            (300.0, 1.0, [1.0, -1024.0]),
+            (-500.25, -1.0, [0.37, -1024.0]),
+            (12.0, 1.0, [-0.5, 3.0]),
+            (12.0, -1.0, [-0.5, 3.0]),
+            (0.1, 1.0, [1e-3, 0.0]),
+        ];
+        check((i16::MIN..=i16::MAX).collect::<Vec<i16>>(), &cases);
+        check((0..=u16::MAX).collect::<Vec<u16>>(), &cases);
     }
 
     /// The exact inside test of stored values agrees with the sign of the relative value,
