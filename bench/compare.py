@@ -228,7 +228,7 @@ def median_time(run, reps):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--reps", type=int, default=5)
+    ap.add_argument("--reps", type=int, default=7)
     ap.add_argument("--threads", default="1,2")
     ap.add_argument("--volumes", default="blobs256,blobs512,gyroid256,ct")
     ap.add_argument("--ct-slices", type=int, default=600)
@@ -253,22 +253,29 @@ def main():
     for name in names:
         path, iso, voxels = vols[name]
         best = {}
-        for method, label in (("mc33", "blobby MC33"), ("mc", "blobby classic")):
-            for t in threads:
-                runs = [run_blobby(["--volume", path, "--iso", str(iso), "--method", method], t)
-                        for _ in range(a.reps)]
-                s = statistics.median(r[0] for r in runs)
-                rows.append((label, name, t, s, voxels, runs[0][1]))
-                if method == "mc33":
-                    best[t] = s
-                    rss = max(r[2] for r in runs)
-                    if t == threads[-1]:
-                        vol_bytes = voxels * np.load(path, mmap_mode="r").dtype.itemsize
-                        mesh = runs[0][1] * 12 + runs[0][3] * 12  # positions + triangles
-                        notes.append(f"{name}: peak resident memory {rss / 2**20:.0f} MiB = volume "
-                                     f"{vol_bytes / 2**20:.0f} MiB + "
-                                     f"{(rss - vol_bytes) / max(mesh, 1):.2f} x mesh "
-                                     f"(~{mesh / 2**20:.0f} MiB)")
+        configs = [(m, label, t) for m, label in (("mc33", "blobby MC33"), ("mc", "blobby classic"))
+                   for t in threads]
+        # Round-robin over the configurations, so that a burst of load on this shared machine
+        # does not fall on one configuration's runs alone.
+        all_runs = {c: [] for c in configs}
+        for _ in range(a.reps):
+            for c in configs:
+                all_runs[c].append(
+                    run_blobby(["--volume", path, "--iso", str(iso), "--method", c[0]], c[2]))
+        for method, label, t in configs:
+            runs = all_runs[(method, label, t)]
+            s = statistics.median(r[0] for r in runs)
+            rows.append((label, name, t, s, voxels, runs[0][1]))
+            if method == "mc33":
+                best[t] = s
+                rss = max(r[2] for r in runs)
+                if t == threads[-1]:
+                    vol_bytes = voxels * np.load(path, mmap_mode="r").dtype.itemsize
+                    mesh = runs[0][1] * 12 + runs[0][3] * 12  # positions + triangles
+                    notes.append(f"{name}: peak resident memory {rss / 2**20:.0f} MiB = volume "
+                                 f"{vol_bytes / 2**20:.0f} MiB + "
+                                 f"{(rss - vol_bytes) / max(mesh, 1):.2f} x mesh "
+                                 f"(~{mesh / 2**20:.0f} MiB)")
         for t in threads:
             b = read_bound(path, t)
             rows.append(("read once (bound)", name, t, b, voxels, None))

@@ -119,6 +119,9 @@ pub struct CellPolygons {
     /// Triangulations already derived, by rule, sign configuration and face decisions, for
     /// cells whose topology the faces alone decide (no interior test).
     cache: Vec<Option<Box<Cached>>>,
+    /// The same triangulations, inline where they have no added vertices and at most
+    /// [`Flat::MAX`] triangles (length 0 elsewhere): one load where `cache` takes three.
+    flat: Vec<Flat>,
     /// For each added vertex of the current cell, the crossings it averages (0 for ring
     /// vertices of tubes, which are never cached).
     centre_masks: Vec<u16>,
@@ -134,6 +137,20 @@ pub(crate) struct Cached {
     pub(crate) extra: Vec<u16>,
 }
 
+/// A cached triangulation held inline (see [`CellPolygons::flat_at`]).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(16))]
+pub(crate) struct Flat {
+    /// Triangles in `tris`; 0 when the key has no inline triangulation.
+    pub(crate) len: u8,
+    pub(crate) tris: [[u8; 3]; Flat::MAX],
+}
+
+impl Flat {
+    /// Triangles an inline triangulation holds at most.
+    pub(crate) const MAX: usize = 5;
+}
+
 impl Default for CellPolygons {
     fn default() -> Self {
         Self {
@@ -144,6 +161,7 @@ impl Default for CellPolygons {
             loops: Vec::new(),
             loop_starts: Vec::new(),
             cache: vec![None; 2 << 14],
+            flat: vec![Flat::default(); 2 << 14],
             centre_masks: Vec::new(),
         }
     }
@@ -425,17 +443,17 @@ pub(crate) fn centre(v: &[f32; 8], mask: u16) -> Vec3 {
 }
 
 impl CellPolygons {
-    /// The cached triangulation of a cell with sign configuration `config` (bit `c` set when
-    /// corner `c` is inside), if one is kept; `v` gives the corner values and is called only
-    /// when an ambiguous face needs deciding. On a miss, the values (if they were loaded) come
-    /// back so that [`CellPolygons::build`] can use them.
+    /// The cache key of a cell with sign configuration `config` (bit `c` set when corner `c`
+    /// is inside): the configuration and, for
+    /// MC33, the decisions of its ambiguous faces, for which `v` gives the corner values
+    /// (returned when they were loaded).
     #[inline]
-    pub(crate) fn cached(
+    pub(crate) fn key(
         &self,
         config: u8,
         v: impl FnOnce() -> [f32; 8],
         rule: CellRule,
-    ) -> Result<&Cached, Option<[f32; 8]>> {
+    ) -> (usize, Option<[f32; 8]>) {
         let (joined, loaded) = if rule == CellRule::Mc33 && AMBIGUOUS_FACES[config as usize] != 0 {
             let v = v();
             let vd: [f64; 8] = v.map(|x| x as f64);
@@ -443,10 +461,20 @@ impl CellPolygons {
         } else {
             (0, None)
         };
-        match &self.cache[cache_key(config, joined, rule)] {
-            Some(c) => Ok(c),
-            None => Err(loaded),
-        }
+        (cache_key(config, joined, rule), loaded)
+    }
+
+    /// The triangulation cached under `key` (see [`CellPolygons::key`]), if any.
+    #[inline]
+    pub(crate) fn cached_at(&self, key: usize) -> Option<&Cached> {
+        self.cache[key].as_deref()
+    }
+
+    /// The inline triangulation under `key`: length 0 when there is none (not cached yet,
+    /// or with added vertices or more than [`Flat::MAX`] triangles).
+    #[inline]
+    pub(crate) fn flat_at(&self, key: usize) -> &Flat {
+        &self.flat[key]
     }
 
     /// Triangulates one cell with corner values `v` (relative to the iso level). Returns the
@@ -614,6 +642,11 @@ impl CellPolygons {
             // The faces decided everything: keep it for the next cell with this key. Added
             // vertices here are only disk centres, averages of their loop's crossings.
             let extra = self.centre_masks.clone();
+            if extra.is_empty() && self.tris.len() <= Flat::MAX {
+                let f = &mut self.flat[cache_key];
+                f.len = self.tris.len() as u8;
+                f.tris[..self.tris.len()].copy_from_slice(&self.tris);
+            }
             self.cache[cache_key] = Some(Box::new(Cached {
                 tris: self.tris.clone(),
                 extra,
@@ -738,5 +771,43 @@ impl CellPolygons {
         let ring_rev: Vec<u8> = ring.iter().rev().copied().collect();
         self.stitch(&a, &ring_rev);
         self.stitch(&ring, &b);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Inline triangulations are the cached ones, for every key they hold, both rules.
+    #[test]
+    fn inline_triangulations_equal_the_cached_ones() {
+        let mut seed = 7u64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        for rule in [CellRule::Mc33, CellRule::Classic] {
+            let mut cell = CellPolygons::default();
+            for _ in 0..20_000 {
+                let v: [f32; 8] = std::array::from_fn(|_| next());
+                cell.build(&v, rule);
+            }
+            let mut held = 0;
+            for key in 0..cell.flat.len() {
+                let f = cell.flat_at(key);
+                if f.len == 0 {
+                    continue;
+                }
+                held += 1;
+                let c = cell
+                    .cached_at(key)
+                    .expect("an inline entry has a cached one");
+                assert!(c.extra.is_empty());
+                assert_eq!(&f.tris[..f.len as usize], &c.tris[..], "key {key}");
+            }
+            assert!(held > 100, "{rule:?}: {held} inline triangulations");
+        }
     }
 }

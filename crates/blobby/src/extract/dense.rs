@@ -567,7 +567,13 @@ fn count_cells<N: Nodes>(
             active &= active - 1;
             let i = w * 64 + b;
             let config = config_at(&cw, b);
-            let (nt, ne) = match cell.cached(config, || corner_values(nodes, i, j, k), rule) {
+            let (key, loaded) = cell.key(config, || corner_values(nodes, i, j, k), rule);
+            let f = cell.flat_at(key);
+            if f.len != 0 {
+                sc.tris += f.len as u64;
+                continue;
+            }
+            let (nt, ne) = match cell.cached_at(key).ok_or(loaded) {
                 Ok(c) => (c.tris.len(), c.extra.len()),
                 Err(v) => {
                     let v = v.unwrap_or_else(|| corner_values(nodes, i, j, k));
@@ -1288,8 +1294,20 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                             let s = s as usize;
                             ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
                         }
+                        let (key, loaded) = cell.key(config, || ctx.corner_values(i, j, k), rule);
+                        let f = cell.flat_at(key);
+                        if f.len != 0 {
+                            let n = f.len as usize;
+                            let out = &mut tri[nt..nt + n];
+                            for (o, t) in out.iter_mut().zip(&f.tris) {
+                                let g = t.map(|x| ids[x as usize % IDS]);
+                                *o = if FLIP { [g[0], g[2], g[1]] } else { g };
+                            }
+                            nt += n;
+                            continue;
+                        }
                         let origin = DVec3::new(i as f64, j as f64, k as f64);
-                        let tris = match cell.cached(config, || ctx.corner_values(i, j, k), rule) {
+                        let tris = match cell.cached_at(key).ok_or(loaded) {
                             Ok(c) => {
                                 if !c.extra.is_empty() {
                                     let v = ctx.corner_values(i, j, k);

@@ -481,13 +481,16 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
                 // The triangulation: cached when the faces alone decide it, else derived.
                 w.tris.clear();
                 w.extra.clear();
-                match w.cell.cached(config, || v, rule) {
-                    Ok(c) => {
+                let (key, _) = w.cell.key(config, || v, rule);
+                let f = w.cell.flat_at(key);
+                match (f.len, w.cell.cached_at(key)) {
+                    (1.., _) => w.tris.extend_from_slice(&f.tris[..f.len as usize]),
+                    (_, Some(c)) => {
                         w.tris.extend_from_slice(&c.tris);
                         w.extra
                             .extend(c.extra.iter().map(|&mask| cell::centre(&v, mask)));
                     }
-                    Err(_) => {
+                    (_, None) => {
                         w.cell.build(&v, rule);
                         w.tris.extend_from_slice(&w.cell.tris);
                         w.extra.extend_from_slice(&w.cell.extra);
