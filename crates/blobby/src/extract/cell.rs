@@ -34,6 +34,11 @@
 use crate::grid::{CORNERS, EDGES};
 use glam::Vec3;
 
+/// Cache keys: rule, face decisions and sign configuration (see `cache_key`).
+const KEYS: usize = 2 << 14;
+/// Keys per block of [`CellPolygons::flat`].
+const FLAT_BLOCK: usize = 256;
+
 /// Smallest distance, in units of the edge length, between a crossing point and a corner.
 pub const TIE_OFFSET: f32 = 1e-3;
 
@@ -121,7 +126,9 @@ pub struct CellPolygons {
     cache: Vec<Option<Box<Cached>>>,
     /// The same triangulations, inline where they have no added vertices and at most
     /// [`Flat::MAX`] triangles (length 0 elsewhere): one load where `cache` takes three.
-    flat: Vec<Flat>,
+    /// Packed in a word each (see [`CellPolygons::flat_at`]), in blocks of [`FLAT_BLOCK`]
+    /// keys allocated when first filled: the few blocks in use stay in the fastest cache.
+    flat: Vec<Option<Box<[u64; FLAT_BLOCK]>>>,
     /// For each added vertex of the current cell, the crossings it averages (0 for ring
     /// vertices of tubes, which are never cached).
     centre_masks: Vec<u16>,
@@ -139,7 +146,6 @@ pub(crate) struct Cached {
 
 /// A cached triangulation held inline (see [`CellPolygons::flat_at`]).
 #[derive(Clone, Copy, Debug, Default)]
-#[repr(C, align(16))]
 pub(crate) struct Flat {
     /// Triangles in `tris`; 0 when the key has no inline triangulation.
     pub(crate) len: u8,
@@ -160,8 +166,8 @@ impl Default for CellPolygons {
             t: [0.0; 12],
             loops: Vec::new(),
             loop_starts: Vec::new(),
-            cache: vec![None; 2 << 14],
-            flat: vec![Flat::default(); 2 << 14],
+            cache: vec![None; KEYS],
+            flat: vec![None; KEYS / FLAT_BLOCK],
             centre_masks: Vec::new(),
         }
     }
@@ -473,8 +479,17 @@ impl CellPolygons {
     /// The inline triangulation under `key`: length 0 when there is none (not cached yet,
     /// or with added vertices or more than [`Flat::MAX`] triangles).
     #[inline]
-    pub(crate) fn flat_at(&self, key: usize) -> &Flat {
-        &self.flat[key]
+    pub(crate) fn flat_at(&self, key: usize) -> Flat {
+        // Bits 0..4 the count, then four bits per corner (edges 0..12), triangle by triangle.
+        let w = self.flat[key / FLAT_BLOCK]
+            .as_ref()
+            .map_or(0, |b| b[key % FLAT_BLOCK]);
+        Flat {
+            len: (w & 15) as u8,
+            tris: std::array::from_fn(|t| {
+                std::array::from_fn(|c| ((w >> (4 + 4 * (3 * t + c))) & 15) as u8)
+            }),
+        }
     }
 
     /// Triangulates one cell with corner values `v` (relative to the iso level). Returns the
@@ -643,9 +658,15 @@ impl CellPolygons {
             // vertices here are only disk centres, averages of their loop's crossings.
             let extra = self.centre_masks.clone();
             if extra.is_empty() && self.tris.len() <= Flat::MAX {
-                let f = &mut self.flat[cache_key];
-                f.len = self.tris.len() as u8;
-                f.tris[..self.tris.len()].copy_from_slice(&self.tris);
+                let corners = self.tris.iter().flatten();
+                let word = corners
+                    .enumerate()
+                    .fold(self.tris.len() as u64, |w, (q, &r)| {
+                        w | (r as u64) << (4 + 4 * q)
+                    });
+                let block = self.flat[cache_key / FLAT_BLOCK]
+                    .get_or_insert_with(|| Box::new([0; FLAT_BLOCK]));
+                block[cache_key % FLAT_BLOCK] = word;
             }
             self.cache[cache_key] = Some(Box::new(Cached {
                 tris: self.tris.clone(),
@@ -795,7 +816,7 @@ mod tests {
                 cell.build(&v, rule);
             }
             let mut held = 0;
-            for key in 0..cell.flat.len() {
+            for key in 0..KEYS {
                 let f = cell.flat_at(key);
                 if f.len == 0 {
                     continue;

@@ -483,18 +483,16 @@ fn brick_cells(grid: &Grid3, b: [u32; 3], rule: CellRule, w: &mut Worker) -> Opt
                 w.extra.clear();
                 let (key, _) = w.cell.key(config, || v, rule);
                 let f = w.cell.flat_at(key);
-                match (f.len, w.cell.cached_at(key)) {
-                    (1.., _) => w.tris.extend_from_slice(&f.tris[..f.len as usize]),
-                    (_, Some(c)) => {
-                        w.tris.extend_from_slice(&c.tris);
-                        w.extra
-                            .extend(c.extra.iter().map(|&mask| cell::centre(&v, mask)));
-                    }
-                    (_, None) => {
-                        w.cell.build(&v, rule);
-                        w.tris.extend_from_slice(&w.cell.tris);
-                        w.extra.extend_from_slice(&w.cell.extra);
-                    }
+                if f.len != 0 {
+                    w.tris.extend_from_slice(&f.tris[..f.len as usize]);
+                } else if let Some(c) = w.cell.cached_at(key) {
+                    w.tris.extend_from_slice(&c.tris);
+                    w.extra
+                        .extend(c.extra.iter().map(|&mask| cell::centre(&v, mask)));
+                } else {
+                    w.cell.build(&v, rule);
+                    w.tris.extend_from_slice(&w.cell.tris);
+                    w.extra.extend_from_slice(&w.cell.extra);
                 }
                 if w.tris.is_empty() {
                     continue;
