@@ -82,15 +82,19 @@ pub(crate) fn pack64<T: Copy>(vals: &[T], inside: impl Fn(T) -> bool) -> u64 {
 }
 
 /// Bit `b` set when `vals[b] < t` (`below`) or `vals[b] > t` (not `below`), for up to 64
-/// values: [`pack64`] for 32-bit floats, four compares and one sign-mask move per four values
+/// values, and whether every `|vals[b]| <= lim` (false for NaN): [`pack64`] for 32-bit floats,
+/// with the check in the same pass; four compares and one sign-mask move per four values
 /// where SSE is there.
 #[inline]
-pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool) -> u64 {
+pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool, lim: f32) -> (u64, bool) {
+    let within = |v: f32| v.abs() <= lim;
     #[cfg(all(target_arch = "x86_64", target_feature = "sse"))]
     {
-        use safe_arch::{cmp_gt_mask_m128, cmp_lt_mask_m128, load_unaligned_m128};
-        use safe_arch::{move_mask_m128, set_splat_m128};
-        let tv = set_splat_m128(t);
+        use safe_arch::{bitand_m128, cmp_gt_mask_m128, cmp_le_mask_m128, cmp_lt_mask_m128};
+        use safe_arch::{load_unaligned_m128, move_mask_m128, set_splat_m128};
+        let (tv, lv) = (set_splat_m128(t), set_splat_m128(lim));
+        let abs = set_splat_m128(f32::from_bits(0x7fff_ffff));
+        let mut good = set_splat_m128(f32::from_bits(u32::MAX));
         let quads = vals.chunks_exact(4);
         let rest = quads.remainder();
         let mut m = 0u64;
@@ -103,20 +107,24 @@ pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool) -> u64 {
                 cmp_gt_mask_m128(v, tv)
             };
             m |= (move_mask_m128(c) as u64) << n;
+            good = bitand_m128(good, cmp_le_mask_m128(bitand_m128(v, abs), lv));
             n += 4;
         }
+        let mut ok = move_mask_m128(good) == 0b1111;
         for &v in rest {
             m |= (if below { v < t } else { v > t } as u64) << n;
+            ok &= within(v);
             n += 1;
         }
-        m
+        (m, ok)
     }
     #[cfg(not(all(target_arch = "x86_64", target_feature = "sse")))]
     {
+        let ok = vals.iter().fold(true, |ok, &v| ok & within(v));
         if below {
-            pack64(vals, |v| v < t)
+            (pack64(vals, |v| v < t), ok)
         } else {
-            pack64(vals, |v| v > t)
+            (pack64(vals, |v| v > t), ok)
         }
     }
 }
@@ -207,7 +215,7 @@ pub(crate) fn pack_row_with<T: Copy>(
     row: &[T],
     offset: usize,
     out: &mut [u64],
-    pack: impl Fn(&[T]) -> u64,
+    mut pack: impl FnMut(&[T]) -> u64,
 ) {
     for (w, chunk) in row.chunks(64).enumerate() {
         let m = pack(chunk);
@@ -236,8 +244,13 @@ impl Nodes for RelNodes<'_> {
     fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool {
         let nx = self.dims[0];
         let row = &self.values[(j + self.dims[1] * k) * nx..][..nx];
-        pack_row_with(row, 0, out, |c| pack64_f32(c, 0.0, true));
-        row.iter().fold(true, |ok, v| ok & v.is_finite())
+        let mut ok = true;
+        pack_row_with(row, 0, out, |c| {
+            let (m, good) = pack64_f32(c, 0.0, true, f32::MAX);
+            ok &= good;
+            m
+        });
+        ok
     }
 
     #[inline]
@@ -1487,8 +1500,13 @@ mod tests {
                     })
                     .collect();
                 for t in [0.0f32, 0.5, -0.25] {
-                    assert_eq!(pack64_f32(&vals, t, true), pack64(&vals, |v| v < t));
-                    assert_eq!(pack64_f32(&vals, t, false), pack64(&vals, |v| v > t));
+                    for lim in [f32::MAX, 0.5, f32::INFINITY] {
+                        let ok = vals.iter().all(|v| v.abs() <= lim);
+                        let below = (pack64(&vals, |v| v < t), ok);
+                        assert_eq!(pack64_f32(&vals, t, true, lim), below);
+                        let above = (pack64(&vals, |v| v > t), ok);
+                        assert_eq!(pack64_f32(&vals, t, false, lim), above);
+                    }
                 }
             }
         }

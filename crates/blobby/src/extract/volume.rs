@@ -324,7 +324,14 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
                 pack_row_with(r, p, out, |c| pack64_16(c, lo, hi))
             }
             (_, false, above, Lanes::F32(r)) => {
-                pack_row_with(r, p, out, |c| pack64_f32(c, t, !above))
+                // The validity check in the same pass: the value is the sample.
+                let mut ok = true;
+                pack_row_with(r, p, out, |c| {
+                    let (m, good) = pack64_f32(c, t, !above, self.limit);
+                    ok &= good;
+                    m
+                });
+                return ok;
             }
             (_, false, true, _) => pack_row(row, p, out, |s| s.to_f32() > t),
             (_, false, false, _) => pack_row(row, p, out, |s| s.to_f32() < t),
