@@ -1213,6 +1213,16 @@ fn grid_normal<N: Nodes>(
     (*normal_map * g.as_dvec3()).as_vec3().normalize_or_zero()
 }
 
+/// Writes the cell triangles `tris` into `out` (as many as both hold), each corner as its
+/// vertex number in `ids`; `FLIP` reverses them.
+#[inline(always)]
+fn put_tris<const FLIP: bool>(out: &mut [[u32; 3]], tris: &[[u8; 3]], ids: &[u32; IDS]) {
+    for (o, t) in out.iter_mut().zip(tris) {
+        let g = t.map(|x| ids[x as usize % IDS]);
+        *o = if FLIP { [g[0], g[2], g[1]] } else { g };
+    }
+}
+
 /// Writes the triangles (and added vertices) of the crossed cells of cell layers in
 /// `layers`; `FLIP` reverses the triangles (for a mirrored frame).
 #[allow(clippy::too_many_arguments)]
@@ -1311,11 +1321,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                         let f = cell.flat_at(key);
                         if f.len != 0 {
                             let n = f.len as usize;
-                            let out = &mut tri[nt..nt + n];
-                            for (o, t) in out.iter_mut().zip(&f.tris) {
-                                let g = t.map(|x| ids[x as usize % IDS]);
-                                *o = if FLIP { [g[0], g[2], g[1]] } else { g };
-                            }
+                            put_tris::<FLIP>(&mut tri[nt..nt + n], &f.tris, &ids);
                             nt += n;
                             continue;
                         }
@@ -1344,11 +1350,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                                 &cell.tris[..]
                             }
                         };
-                        let out = &mut tri[nt..nt + tris.len()];
-                        for (o, t) in out.iter_mut().zip(tris) {
-                            let g = t.map(|x| ids[x as usize % IDS]);
-                            *o = if FLIP { [g[0], g[2], g[1]] } else { g };
-                        }
+                        put_tris::<FLIP>(&mut tri[nt..nt + tris.len()], tris, &ids);
                         nt += tris.len();
                     }
                     for (b, m) in before.iter_mut().zip(masks) {
