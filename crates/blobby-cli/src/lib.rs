@@ -3,8 +3,8 @@
 
 use anyhow::{Context, Result, anyhow};
 use blobby::extract::{
-    ExtractError, ExtractOptions, ExtractStats, Inside, Method, NormalMode, VolumeOptions, extract,
-    extract_volume_stats,
+    ExtractError, ExtractOptions, ExtractStats, FieldSampling, Inside, Method, NormalMode,
+    VolumeOptions, extract, extract_volume_stats,
 };
 use blobby::grid::{Grid3, Resolution};
 use blobby::io::VolumeReadOptions;
@@ -75,6 +75,9 @@ pub struct MeshArgs {
     /// Vertex normals.
     #[arg(long, value_enum, default_value_t = NormalsArg::Gradient)]
     pub normals: NormalsArg,
+    /// How a scene's field is sampled (scenes).
+    #[arg(long, value_enum, default_value_t = SamplingArg::Auto)]
+    pub sampling: SamplingArg,
     /// Close surfaces cut by the volume's boundary (volumes).
     #[arg(long)]
     pub close: bool,
@@ -177,6 +180,17 @@ pub enum NormalsArg {
     Faces,
     /// No normals.
     None,
+}
+
+/// `--sampling`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SamplingArg {
+    /// A dense array when the grid is small and the surface fills enough of it, else bricks.
+    Auto,
+    /// Brick by brick, only where the surface may be: memory follows the surface.
+    Bricks,
+    /// One dense array of the whole grid (4 bytes a node).
+    Dense,
 }
 
 /// An error in what the user gave (exit status 2), as opposed to a failure of the work (1).
@@ -292,6 +306,11 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             NormalsArg::Faces => NormalMode::Faces,
             NormalsArg::None => NormalMode::None,
         },
+        field_sampling: match a.sampling {
+            SamplingArg::Auto => FieldSampling::Auto,
+            SamplingArg::Bricks => FieldSampling::Bricks,
+            SamplingArg::Dense => FieldSampling::Dense,
+        },
         ..Default::default()
     };
     if let Some(pb) = &pb {
@@ -303,6 +322,11 @@ fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
     }
     let mut timings = serde_json::Map::new();
     let mut meshes: Vec<(String, Mesh)> = if let Some(vol) = &a.volume {
+        if a.sampling != SamplingArg::Auto {
+            return Err(bad(anyhow!(
+                "--sampling applies to scenes only (a volume is already one dense array)"
+            )));
+        }
         mesh_volume(vol, a, &opts, &mut timings)?
     } else {
         let path = a

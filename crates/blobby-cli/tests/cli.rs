@@ -626,6 +626,40 @@ fn volume_flags_are_checked_not_ignored() {
         &["mesh", scene.to_str().unwrap(), "--inside", "below"],
         &["--volume only"],
     );
+    expect_bad_input(
+        &d,
+        &[
+            "mesh",
+            "--volume",
+            n,
+            "--iso",
+            "300",
+            "--sampling",
+            "bricks",
+        ],
+        &["--sampling", "scenes only"],
+    );
+    let sc = scene.to_str().unwrap();
+    expect_bad_input(
+        &d,
+        &["mesh", sc, "--sampling", "dense", "--normals", "grid"],
+        &["grid differences", "brick"],
+    );
+    // Both samplings of a scene: the same closed mesh.
+    let meshes: Vec<_> = ["bricks", "dense", "auto"]
+        .iter()
+        .map(|s| {
+            let out = d.join(format!("sampled-{s}.ply"));
+            let r = blobby(&["mesh", sc, "--sampling", s, "-o", out.to_str().unwrap()]);
+            assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+            blobby::io::read_mesh(&out).unwrap()
+        })
+        .collect();
+    for m in &meshes {
+        assert!(blobby::mesh::validate(m).is_closed_manifold());
+        assert_eq!(m.triangles.len(), meshes[0].triangles.len());
+        assert_eq!(m.positions.len(), meshes[0].positions.len());
+    }
     // Values beyond 32-bit floats are refused rather than meshed into NaN.
     let mut v = vec![0f64; 27];
     v[13] = 1e300;

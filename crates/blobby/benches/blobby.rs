@@ -1,9 +1,10 @@
 //! Benchmarks: the 1,000-ball scene at 128 to 1024 cells per axis (sampling and extraction
-//! together: the cost should follow the surface, not the grid), and Marching Cubes 33 on a
+//! together), brick by brick (the cost should follow the surface, not the grid) and, where
+//! the default picks it, through a dense array and the row passes; and Marching Cubes 33 on a
 //! dense 256³ volume with one thread and two. Triangle counts and evaluated nodes are printed
 //! once per case.
 
-use blobby::extract::{ExtractOptions, NormalMode, extract, extract_field_stats};
+use blobby::extract::{ExtractOptions, FieldSampling, NormalMode, extract, extract_field_stats};
 use blobby::grid::{Grid3, Resolution};
 use blobby::sample::DenseSource;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
@@ -53,28 +54,37 @@ fn blobs_volume(n: usize) -> Vec<f32> {
 
 fn metaballs(c: &mut Criterion) {
     let field = thousand_balls();
-    let opts = ExtractOptions {
-        normals: NormalMode::None,
-        ..Default::default()
-    };
     let mut group = c.benchmark_group("thousand_balls");
     group
         .sample_size(10)
         .measurement_time(Duration::from_secs(8))
         .warm_up_time(Duration::from_secs(1));
     for n in [128u32, 256, 512, 1024] {
-        let (m, st) = extract_field_stats(&*field, Resolution::Cells(n), &opts).unwrap();
-        eprintln!(
-            "thousand_balls/{n}: {} triangles, {} of {} cells crossed, {} nodes evaluated ({:.2}% of the grid)",
-            m.triangles.len(),
-            st.surface_cells,
-            st.cells,
-            st.evaluated,
-            100.0 * st.evaluated as f64 / st.cells as f64
-        );
-        group.bench_function(format!("{n}/{}tris", m.triangles.len()), |b| {
-            b.iter(|| extract_field_stats(&*field, Resolution::Cells(n), &opts).unwrap())
-        });
+        // Brick by brick at every size (the cost follows the surface); and the default
+        // sampling where it picks a dense array and the row passes.
+        for sampling in [FieldSampling::Bricks, FieldSampling::Auto] {
+            let opts = ExtractOptions {
+                normals: NormalMode::None,
+                field_sampling: sampling,
+                ..Default::default()
+            };
+            let (m, st) = extract_field_stats(&*field, Resolution::Cells(n), &opts).unwrap();
+            if sampling == FieldSampling::Auto && !st.row_passes {
+                continue;
+            }
+            let path = if st.row_passes { "dense" } else { "bricks" };
+            eprintln!(
+                "thousand_balls/{n}/{path}: {} triangles, {} of {} cells crossed, {} nodes evaluated ({:.2}% of the grid)",
+                m.triangles.len(),
+                st.surface_cells,
+                st.cells,
+                st.evaluated,
+                100.0 * st.evaluated as f64 / st.cells as f64
+            );
+            group.bench_function(format!("{n}/{path}/{}tris", m.triangles.len()), |b| {
+                b.iter(|| extract_field_stats(&*field, Resolution::Cells(n), &opts).unwrap())
+            });
+        }
     }
     group.finish();
 }

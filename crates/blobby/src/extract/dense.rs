@@ -1030,6 +1030,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
         polygonize_seconds: poly_ns.load(Ordering::Relaxed) as f64 * 1e-9,
         merge_seconds: 0.0,
         normals_seconds: t_normals.elapsed().as_secs_f64(),
+        row_passes: true,
         boundary_crossings: crossings,
     };
     Ok((mesh, stats))
@@ -1367,7 +1368,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::{ExtractOptions, Method, NormalMode, extract};
+    use super::super::{ExtractOptions, FieldSampling, Method, NormalMode, extract};
     use crate::grid::Grid3;
     use crate::mesh::Mesh;
     use crate::sample::{BrickFill, BrickSource, DenseSource};
@@ -1386,22 +1387,6 @@ mod tests {
         fn node(&self, i: i64, j: i64, k: i64) -> f32 {
             self.0.node(i, j, k)
         }
-    }
-
-    /// Triangles as sorted position triples (each rotated to start at its smallest vertex),
-    /// so that meshes with different vertex orders compare equal when they are the same.
-    fn soup(m: &Mesh) -> Vec<[[u32; 3]; 3]> {
-        let mut out: Vec<[[u32; 3]; 3]> = m
-            .triangles
-            .iter()
-            .map(|t| {
-                let p = t.map(|v| m.positions[v as usize].map(f32::to_bits));
-                let r = (0..3).min_by_key(|&r| p[r]).unwrap_or(0);
-                [p[r], p[(r + 1) % 3], p[(r + 2) % 3]]
-            })
-            .collect();
-        out.sort_unstable();
-        out
     }
 
     /// The index position of node `x` (x fastest) of a grid of `dims` nodes.
@@ -1469,10 +1454,17 @@ mod tests {
             assert_eq!(m.positions, meshes[0].positions);
             assert_eq!(m.triangles, meshes[0].triangles);
         }
-        let bricks = extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &opts)
+        let by_brick = ExtractOptions {
+            field_sampling: FieldSampling::Bricks,
+            ..opts.clone()
+        };
+        let bricks = extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &by_brick)
             .unwrap()
             .0;
-        assert_eq!(soup(&meshes[0]), soup(&bricks));
+        assert_eq!(
+            Mesh::triangle_soup(&meshes[0]),
+            Mesh::triangle_soup(&bricks)
+        );
     }
 
     /// The vector compares give the bits of the scalar ones: ties, signed zeros, infinities,
@@ -1555,12 +1547,17 @@ mod tests {
                     };
                     let src = DenseSource::new(grid, &values).unwrap();
                     let (a, sa) = extract(&src, &opts).unwrap();
+                    let by_brick = ExtractOptions {
+                        field_sampling: FieldSampling::Bricks,
+                        ..opts.clone()
+                    };
                     let (b, sb) =
-                        extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &opts).unwrap();
+                        extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &by_brick)
+                            .unwrap();
                     let what = format!("case {n} variant {variant} {method:?}");
                     assert!(!a.triangles.is_empty(), "{what}");
                     assert_eq!(a.positions.len(), b.positions.len(), "{what}");
-                    assert_eq!(soup(&a), soup(&b), "{what}");
+                    assert_eq!(a.triangle_soup(), b.triangle_soup(), "{what}");
                     assert_eq!(sa.surface_cells, sb.surface_cells, "{what}");
                     assert_eq!(
                         sa.boundary_crossings > 0,
@@ -1569,17 +1566,7 @@ mod tests {
                     );
                     // Normals: the same per position (to rounding: the face normals that
                     // stand in at added vertices are summed in triangle order).
-                    let by_pos = |m: &Mesh| {
-                        let mut v: Vec<_> = m
-                            .positions
-                            .iter()
-                            .zip(&m.normals)
-                            .map(|(p, q)| (p.map(f32::to_bits), *q))
-                            .collect();
-                        v.sort_unstable_by_key(|x| (x.0, x.1.map(f32::to_bits)));
-                        v
-                    };
-                    for (x, y) in by_pos(&a).iter().zip(&by_pos(&b)) {
+                    for (x, y) in a.normals_by_position().iter().zip(&b.normals_by_position()) {
                         assert_eq!(x.0, y.0, "{what}");
                         let d = Vec3::from(x.1).distance(Vec3::from(y.1));
                         assert!(d < 1e-5, "{what}: normals {:?} vs {:?}", x.1, y.1);

@@ -18,6 +18,7 @@
 
 pub mod cell;
 mod dense;
+mod sampled;
 mod volume;
 
 pub use volume::{Inside, VolumeOptions, extract_volume, extract_volume_stats};
@@ -59,6 +60,26 @@ pub enum NormalMode {
     None,
 }
 
+/// How a field (a [`BrickSource`] without [`BrickSource::dense_values`]) is sampled.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FieldSampling {
+    /// Into one dense array, then extracted in row passes, when that array is small (at most
+    /// [`DENSE_FIELD_NODES`] nodes, and within the memory limit), the bricks the surface
+    /// may cross hold at least an eighth of the grid's nodes, and the normals are not grid
+    /// differences ([`NormalMode::Grid`]); else brick by brick.
+    #[default]
+    Auto,
+    /// Brick by brick: memory follows the surface, not the grid.
+    Bricks,
+    /// Into one dense array (4 bytes per node, checked against the memory limit). The array
+    /// holds the field's values only in the bricks the surface may cross (a constant of the
+    /// right sign elsewhere), so normals by grid differences are refused.
+    Dense,
+}
+
+/// The most nodes [`FieldSampling::Auto`] samples into a dense array (256 MiB of values).
+pub const DENSE_FIELD_NODES: u64 = 1 << 26;
+
 /// A progress callback: `(bricks done, bricks in all)`.
 pub type Progress = Arc<dyn Fn(u64, u64) + Send + Sync>;
 
@@ -75,6 +96,8 @@ pub struct ExtractOptions {
     pub progress: Option<Progress>,
     /// Set to true to stop early with [`ExtractError::Cancelled`].
     pub cancel: Option<Arc<AtomicBool>>,
+    /// How fields are sampled (the mesh is the same either way, up to vertex order).
+    pub field_sampling: FieldSampling,
 }
 
 impl Default for ExtractOptions {
@@ -85,6 +108,7 @@ impl Default for ExtractOptions {
             memory_limit: 16 << 30,
             progress: None,
             cancel: None,
+            field_sampling: FieldSampling::Auto,
         }
     }
 }
@@ -95,6 +119,7 @@ impl std::fmt::Debug for ExtractOptions {
             .field("method", &self.method)
             .field("normals", &self.normals)
             .field("memory_limit", &self.memory_limit)
+            .field("field_sampling", &self.field_sampling)
             .finish_non_exhaustive()
     }
 }
@@ -154,6 +179,10 @@ pub struct ExtractStats {
     pub merge_seconds: f64,
     /// Wall-clock seconds of computing vertex normals.
     pub normals_seconds: f64,
+    /// True when the mesh was made in row passes over one dense array (volumes, dense
+    /// sources, and fields sampled into an array: see [`FieldSampling`]); false when brick by
+    /// brick.
+    pub row_passes: bool,
     /// Crossed grid edges on the grid's outer faces: when not zero, the surface reaches the
     /// edge of the grid and the mesh is open there (give larger bounds, or close the volume).
     pub boundary_crossings: u64,
@@ -275,7 +304,13 @@ pub fn extract(
         Method::Mc33 => CellRule::Mc33,
         Method::Classic => CellRule::Classic,
     };
-    let candidates = candidate_bricks(src, nb);
+    let Candidates {
+        bricks: candidates,
+        culled,
+    } = candidate_bricks(src, nb);
+    if use_dense(src, &grid, candidates.len(), opts)? {
+        return extract_sampled(src, &grid, nb, &candidates, &culled, opts);
+    }
     let total = candidates.len() as u64;
     let done = AtomicU64::new(0);
     // Output size so far, to stop before the mesh outgrows the memory limit.
@@ -345,15 +380,124 @@ pub fn extract(
     Ok((mesh, stats))
 }
 
+/// Whether to sample a field into a dense array (see [`FieldSampling`]), given how many
+/// bricks the surface may cross.
+fn use_dense(
+    src: &dyn BrickSource,
+    grid: &Grid3,
+    candidates: usize,
+    opts: &ExtractOptions,
+) -> Result<bool, ExtractError> {
+    let nodes = grid.node_count();
+    // The array, and the row passes' bits and row tables.
+    let bytes = nodes as f64 * (4.0 + 0.2);
+    let fits = bytes <= opts.memory_limit as f64;
+    // Normals by grid differences would read the constants that stand in for the bricks the
+    // surface cannot cross.
+    let grid_normals = match opts.normals {
+        NormalMode::Grid => true,
+        NormalMode::Gradient => src.gradient(grid.position(0.0, 0.0, 0.0)).is_none(),
+        NormalMode::Faces | NormalMode::None => false,
+    };
+    Ok(match opts.field_sampling {
+        FieldSampling::Bricks => false,
+        FieldSampling::Dense if !fits => {
+            return Err(GridError::TooLarge {
+                dims: grid.dims.map(|d| d as u64),
+                needed: human_bytes(bytes),
+                limit: human_bytes(opts.memory_limit as f64),
+            }
+            .into());
+        }
+        FieldSampling::Dense if grid_normals => {
+            return Err(ExtractError::Input(
+                "normals by grid differences need the field sampled brick by brick \
+                 (dense sampling holds only the signs of bricks the surface cannot cross); \
+                 use normals from the gradient or the faces, or brick sampling"
+                    .into(),
+            ));
+        }
+        FieldSampling::Dense => true,
+        FieldSampling::Auto => {
+            !grid_normals
+                && fits
+                && nodes <= DENSE_FIELD_NODES
+                && candidates as u64 * (BRICK * BRICK * BRICK) as u64 * 8 >= nodes
+        }
+    })
+}
+
+/// Extraction through a dense array of samples (`sampled.rs`), then the row passes; normals
+/// from the source's gradient where it has one.
+fn extract_sampled(
+    src: &dyn BrickSource,
+    grid: &Grid3,
+    nb: [u32; 3],
+    candidates: &[[u32; 3]],
+    culled: &[([u32; 3], u32)],
+    opts: &ExtractOptions,
+) -> Result<(Mesh, ExtractStats), ExtractError> {
+    let cancelled = || {
+        opts.cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    };
+    let s = sampled::sample_dense(src, grid, nb, candidates, culled, &cancelled)?;
+    let nodes = dense::RelNodes {
+        dims: grid.dims.map(|d| d as usize),
+        values: &s.values,
+    };
+    // Gradient normals (`use_dense` has checked that the source has a gradient), or faces.
+    let analytic = opts.normals == NormalMode::Gradient;
+    let mut row_opts = opts.clone();
+    if analytic {
+        row_opts.normals = NormalMode::None;
+    }
+    let (mut mesh, mut stats) =
+        match dense::extract_nodes(&nodes, &dense::Frame::of_grid(grid), &row_opts) {
+            Ok(r) => r,
+            Err(dense::DenseError::Extract(e)) => return Err(e),
+            Err(dense::DenseError::BadValue) => {
+                return Err(ExtractError::Input(
+                    "the field has values that are not finite (NaN or infinite) at some grid nodes"
+                        .into(),
+                ));
+            }
+        };
+    drop(s.values);
+    if analytic {
+        let t = std::time::Instant::now();
+        let mut normals: Vec<[f32; 3]> = mesh
+            .positions
+            .par_iter()
+            .map(|&p| {
+                src.gradient(Vec3::from(p))
+                    .unwrap_or(Vec3::ZERO)
+                    .normalize_or_zero()
+                    .to_array()
+            })
+            .collect();
+        fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
+        mesh.normals = normals;
+        stats.normals_seconds += t.elapsed().as_secs_f64();
+    }
+    stats.active_bricks = s.filled;
+    stats.evaluated = s.filled * BRICK_LEN as u64;
+    stats.sample_seconds += s.seconds;
+    Ok((mesh, stats))
+}
+
 /// The bricks the surface may cross, found by splitting the brick grid as an octree and
 /// dropping every block that [`BrickSource::may_cross`] rules out, so that the work follows
 /// the surface rather than the grid. The order is fixed (it does not depend on threads).
-fn candidate_bricks(src: &dyn BrickSource, nb: [u32; 3]) -> Vec<[u32; 3]> {
+/// Also returns the blocks ruled out, as (first brick, size).
+fn candidate_bricks(src: &dyn BrickSource, nb: [u32; 3]) -> Candidates {
     let mut size = nb.iter().copied().max().unwrap_or(1).next_power_of_two();
     let mut level = vec![[0u32; 3]];
+    let mut culled = Vec::new();
     while size > 1 {
         let half = size / 2;
-        level = level
+        let next: Vec<([u32; 3], bool)> = level
             .par_iter()
             .flat_map_iter(|&o| {
                 (0..8u32).filter_map(move |c| {
@@ -363,15 +507,26 @@ fn candidate_bricks(src: &dyn BrickSource, nb: [u32; 3]) -> Vec<[u32; 3]> {
                         o[2] + ((c >> 2) & 1) * half,
                     ];
                     let inside = (0..3).all(|a| b[a] < nb[a]);
-                    (inside && (half == 1 || src.may_cross(b, half))).then_some(b)
+                    inside.then(|| (b, half == 1 || src.may_cross(b, half)))
                 })
             })
             .collect();
+        culled.extend(next.iter().filter(|n| !n.1).map(|n| (n.0, half)));
+        level = next.into_iter().filter(|n| n.1).map(|n| n.0).collect();
         size = half;
     }
     // Leaves in brick order (z, y, x).
     level.sort_unstable_by_key(|b| (b[2], b[1], b[0]));
-    level
+    Candidates {
+        bricks: level,
+        culled,
+    }
+}
+
+/// The bricks the surface may cross, and the blocks of bricks it cannot.
+struct Candidates {
+    bricks: Vec<[u32; 3]>,
+    culled: Vec<([u32; 3], u32)>,
 }
 
 fn brick_mesh(
@@ -758,14 +913,14 @@ fn vertex_normal(
     i: usize,
     mode: NormalMode,
 ) -> Vec3 {
-    let key = b.keys[i];
-    if key == u64::MAX {
-        return Vec3::ZERO;
-    }
     if mode == NormalMode::Gradient {
         if let Some(g) = src.gradient(b.positions[i]) {
             return g.normalize_or_zero();
         }
+    }
+    let key = b.keys[i];
+    if key == u64::MAX {
+        return Vec3::ZERO;
     }
     let dims = grid.dims.map(|d| d as u64);
     let node = key / 3;

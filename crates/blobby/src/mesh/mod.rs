@@ -44,6 +44,36 @@ impl Mesh {
         self.triangles.len()
     }
 
+    /// The triangles as triples of positions (their bit patterns), each triple rotated to
+    /// start at its smallest position (which keeps its orientation), sorted: two meshes with
+    /// the same triangles at the same points give the same soup whatever their vertex order.
+    pub fn triangle_soup(&self) -> Vec<[[u32; 3]; 3]> {
+        let mut out: Vec<[[u32; 3]; 3]> = self
+            .triangles
+            .iter()
+            .map(|t| {
+                let p = t.map(|v| self.positions[v as usize].map(f32::to_bits));
+                let r = (0..3).min_by_key(|&r| p[r]).unwrap_or(0);
+                [p[r], p[(r + 1) % 3], p[(r + 2) % 3]]
+            })
+            .collect();
+        out.sort_unstable();
+        out
+    }
+
+    /// `(position bits, normal)` per vertex, sorted: for comparing the normals of meshes
+    /// whose vertices are the same points in another order.
+    pub fn normals_by_position(&self) -> Vec<([u32; 3], [f32; 3])> {
+        let mut v: Vec<_> = self
+            .positions
+            .iter()
+            .zip(&self.normals)
+            .map(|(p, n)| (p.map(f32::to_bits), *n))
+            .collect();
+        v.sort_unstable_by_key(|x| (x.0, x.1.map(f32::to_bits)));
+        v
+    }
+
     /// Replaces every position `p` by `f(p)`. Normals are left unchanged: recompute them
     /// (e.g. with [`face_normals_into`]) after a transform that is not a rotation,
     /// translation or uniform scale.

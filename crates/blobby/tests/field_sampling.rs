@@ -1,0 +1,168 @@
+//! Fields sampled brick by brick and into one dense array (then meshed in row passes) give
+//! the same mesh: the same triangles at the same points, the same normals, closed manifolds.
+
+use blobby::Vec3;
+use blobby::extract::{
+    ExtractError, ExtractOptions, FieldSampling, Method, NormalMode, extract, extract_field_stats,
+};
+use blobby::field::Field;
+use blobby::grid::{Grid3, Resolution};
+use blobby::mesh::{Mesh, validate};
+use blobby::sample::FieldSource;
+use blobby::scene;
+use std::path::Path;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+fn opts(method: Method, normals: NormalMode, sampling: FieldSampling) -> ExtractOptions {
+    ExtractOptions {
+        method,
+        normals,
+        field_sampling: sampling,
+        ..Default::default()
+    }
+}
+
+/// Meshes `field` on `grid` both ways and checks that the meshes agree; returns the dense one.
+fn agree(field: &dyn Field, grid: Grid3, method: Method, what: &str) -> Mesh {
+    let src = FieldSource::new(field, grid);
+    let o = |s| opts(method, NormalMode::Gradient, s);
+    let (b, sb) = extract(&src, &o(FieldSampling::Bricks)).unwrap();
+    let (d, sd) = extract(&src, &o(FieldSampling::Dense)).unwrap();
+    assert!(!b.triangles.is_empty(), "{what}");
+    assert_eq!(b.positions.len(), d.positions.len(), "{what}");
+    assert_eq!(b.triangle_soup(), d.triangle_soup(), "{what}");
+    assert_eq!(sb.surface_cells, sd.surface_cells, "{what}");
+    assert_eq!(
+        sb.boundary_crossings > 0,
+        sd.boundary_crossings > 0,
+        "{what}"
+    );
+    let (nb, nd) = (b.normals_by_position(), d.normals_by_position());
+    for (x, y) in nb.iter().zip(&nd) {
+        assert_eq!(x.0, y.0, "{what}");
+        let e = Vec3::from(x.1).distance(Vec3::from(y.1));
+        assert!(e < 1e-5, "{what}: normals {:?} vs {:?}", x.1, y.1);
+    }
+    d
+}
+
+fn example(name: &str) -> Box<dyn Field> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../examples")
+        .join(name);
+    let s = scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    s.build().unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// The bundled scenes (metaballs of every type, negative elements, SDF primitives and CSG),
+/// at sizes that are and are not multiples of a brick: the same mesh either way, closed.
+#[test]
+fn bricks_and_dense_arrays_give_the_same_mesh() {
+    for name in ["blobs.toml", "meta-types.toml", "csg.toml", "figure.toml"] {
+        let field = example(name);
+        for (cells, method) in [
+            (40, Method::Mc33),
+            (57, Method::Classic),
+            (64, Method::Mc33),
+        ] {
+            let grid = Grid3::fit(&field.bounds(), Resolution::Cells(cells), 1).unwrap();
+            let what = format!("{name} {cells} {method:?} {:?}", grid.dims);
+            let m = agree(&*field, grid, method, &what);
+            let r = validate(&m);
+            assert!(r.is_closed_manifold(), "{what}: {r}");
+        }
+    }
+}
+
+/// Grids cut through the surface (open meshes), with node counts along z of 8n + 1 (the
+/// last node layer its own chunk), 8n + 2 and 8n + 9, and large inside regions (a sphere
+/// that fills most of the grid, whose inner bricks are ruled out whole).
+#[test]
+fn cut_grids_and_inside_regions_agree() {
+    let field = example("csg.toml");
+    let b = field.bounds();
+    let size = b.size();
+    for (n, dims) in [[33u32, 20, 17], [9, 9, 10], [70, 19, 25]]
+        .into_iter()
+        .enumerate()
+    {
+        // A grid over the middle of the bounds: the surface crosses its faces.
+        let spacing = size * 0.6 / Vec3::new(dims[0] as f32, dims[1] as f32, dims[2] as f32);
+        let grid = Grid3 {
+            origin: b.min + size * 0.2,
+            spacing,
+            dims,
+        };
+        for method in [Method::Mc33, Method::Classic] {
+            agree(&*field, grid, method, &format!("cut {n} {method:?}"));
+        }
+    }
+    let sphere = blobby::field::Sdf::Sphere { radius: 1.0 };
+    for cells in [48, 64] {
+        let grid = Grid3::fit(&sphere.bounds(), Resolution::Cells(cells), 1).unwrap();
+        let m = agree(&sphere, grid, Method::Mc33, &format!("sphere {cells}"));
+        let r = validate(&m);
+        assert!(r.is_closed_manifold() && r.genus() == Some(0), "{r}");
+        let v = 4.0 / 3.0 * std::f64::consts::PI;
+        assert!((r.volume - v).abs() < 0.01 * v, "{r}");
+    }
+}
+
+/// `Auto` samples small, well-filled grids densely and sparse or large ones brick by brick:
+/// the counters say which (the row passes count no field evaluations of their own, and the
+/// bricks are the same); a dense array over the memory limit is refused, and a cancelled
+/// extraction ends in an error.
+#[test]
+fn auto_picks_and_limits_hold() {
+    let field = example("blobs.toml");
+    let auto = opts(Method::Mc33, NormalMode::None, FieldSampling::Auto);
+    let (a, sa) = extract_field_stats(&*field, Resolution::Cells(64), &auto).unwrap();
+    let bricks = opts(Method::Mc33, NormalMode::None, FieldSampling::Bricks);
+    let (b, sb) = extract_field_stats(&*field, Resolution::Cells(64), &bricks).unwrap();
+    assert_eq!(a.triangle_soup(), b.triangle_soup());
+    assert_eq!(sa.evaluated, sb.evaluated);
+    assert!(sa.row_passes && !sb.row_passes);
+    // One small ball in a large box: the bricks it may cross are far less than an eighth of
+    // the grid, so Auto goes brick by brick.
+    let mut g = blobby::field::MetaGroup::new(blobby::field::Kernel::Wyvill, 0.5);
+    g.push(blobby::field::MetaElement::ball(Vec3::ZERO, 0.5));
+    let ball = g.build();
+    let grid = Grid3 {
+        origin: Vec3::splat(-4.0),
+        spacing: Vec3::splat(8.0 / 96.0),
+        dims: [97; 3],
+    };
+    let src = FieldSource::new(&ball, grid);
+    let (_, s) = extract(&src, &auto).unwrap();
+    assert!(!s.row_passes);
+    // Grid-difference normals: Auto goes brick by brick, and Dense is refused (the array
+    // holds constants where the surface cannot be).
+    let grid_normals = opts(Method::Mc33, NormalMode::Grid, FieldSampling::Auto);
+    let (g, sg) = extract_field_stats(&*field, Resolution::Cells(64), &grid_normals).unwrap();
+    assert!(!sg.row_passes);
+    assert_eq!(g.triangle_soup(), a.triangle_soup());
+    let dense_grid = opts(Method::Mc33, NormalMode::Grid, FieldSampling::Dense);
+    match extract_field_stats(&*field, Resolution::Cells(64), &dense_grid) {
+        Err(ExtractError::Input(e)) => assert!(e.contains("grid differences"), "{e}"),
+        other => panic!("expected an input error, got {:?}", other.map(|m| m.1)),
+    }
+    // A dense array over the memory limit.
+    let small = ExtractOptions {
+        memory_limit: 1 << 20,
+        ..opts(Method::Mc33, NormalMode::None, FieldSampling::Dense)
+    };
+    match extract(&src, &small) {
+        Err(ExtractError::Grid(e)) => assert!(e.to_string().contains("memory"), "{e}"),
+        other => panic!("expected a memory error, got {:?}", other.map(|m| m.1)),
+    }
+    // Cancelled before it starts.
+    let cancelled = ExtractOptions {
+        cancel: Some(Arc::new(AtomicBool::new(true))),
+        ..opts(Method::Mc33, NormalMode::None, FieldSampling::Dense)
+    };
+    assert!(matches!(
+        extract(&src, &cancelled),
+        Err(ExtractError::Cancelled)
+    ));
+}
