@@ -83,49 +83,58 @@ pub(crate) fn pack64<T: Copy>(vals: &[T], inside: impl Fn(T) -> bool) -> u64 {
 
 /// Bit `b` set when `vals[b] < t` (`below`) or `vals[b] > t` (not `below`), for up to 64
 /// values, and whether every `|vals[b]| <= lim` (false for NaN): [`pack64`] for 32-bit floats,
-/// with the check in the same pass; four compares and one sign-mask move per four values
-/// where SSE is there.
+/// with the check in the same pass. Where SSE4.1 is there, per sixteen values: four compares,
+/// their masks narrowed to bytes by three packs and moved out in one byte-mask move; the check
+/// keeps the largest `|v|` as an unsigned integer (for floats of one sign the bit patterns
+/// order as the values do, and every NaN's lies above infinity's), compared once at the end.
 #[inline]
 pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool, lim: f32) -> (u64, bool) {
     let within = |v: f32| v.abs() <= lim;
-    #[cfg(all(target_arch = "x86_64", target_feature = "sse"))]
+    let side = |v: f32| if below { v < t } else { v > t };
+    #[cfg(all(target_arch = "x86_64", target_feature = "sse4.1"))]
     {
-        use safe_arch::{bitand_m128, cmp_gt_mask_m128, cmp_le_mask_m128, cmp_lt_mask_m128};
-        use safe_arch::{load_unaligned_m128, move_mask_m128, set_splat_m128};
-        let (tv, lv) = (set_splat_m128(t), set_splat_m128(lim));
-        let abs = set_splat_m128(f32::from_bits(0x7fff_ffff));
-        let mut good = set_splat_m128(f32::from_bits(u32::MAX));
-        let quads = vals.chunks_exact(4);
-        let rest = quads.remainder();
-        let mut m = 0u64;
-        let mut n = 0;
-        for q in quads {
+        use safe_arch::{bitand_m128i, cast_to_m128i_from_m128, cmp_gt_mask_m128};
+        use safe_arch::{cmp_lt_mask_m128, load_unaligned_m128, max_u32_m128i, move_mask_i8_m128i};
+        use safe_arch::{m128i, set_splat_m128};
+        use safe_arch::{pack_i16_to_i8_m128i, pack_i32_to_i16_m128i, set_splat_i32_m128i};
+        let tv = set_splat_m128(t);
+        let abs = set_splat_i32_m128i(0x7fff_ffff);
+        let mut top = set_splat_i32_m128i(0);
+        // The compare's mask of four values; their |v| bits kept in `top`.
+        let mut quad = |q: &[f32]| -> m128i {
             let v = load_unaligned_m128(q.try_into().unwrap_or(&[0.0; 4]));
-            let c = if below {
+            top = max_u32_m128i(top, bitand_m128i(cast_to_m128i_from_m128(v), abs));
+            cast_to_m128i_from_m128(if below {
                 cmp_lt_mask_m128(v, tv)
             } else {
                 cmp_gt_mask_m128(v, tv)
-            };
-            m |= (move_mask_m128(c) as u64) << n;
-            good = bitand_m128(good, cmp_le_mask_m128(bitand_m128(v, abs), lv));
-            n += 4;
+            })
+        };
+        let sixteens = vals.chunks_exact(16);
+        let rest = sixteens.remainder();
+        let mut m = 0u64;
+        let mut n = 0;
+        for q in sixteens {
+            let (a, b) = (quad(&q[..4]), quad(&q[4..8]));
+            let (c, d) = (quad(&q[8..12]), quad(&q[12..]));
+            let bytes =
+                pack_i16_to_i8_m128i(pack_i32_to_i16_m128i(a, b), pack_i32_to_i16_m128i(c, d));
+            m |= (move_mask_i8_m128i(bytes) as u64 & 0xffff) << n;
+            n += 16;
         }
-        let mut ok = move_mask_m128(good) == 0b1111;
+        let lanes: [u32; 4] = top.into();
+        let mut ok = lim >= 0.0 && lanes.iter().all(|&x| x <= lim.to_bits());
         for &v in rest {
-            m |= (if below { v < t } else { v > t } as u64) << n;
+            m |= (side(v) as u64) << n;
             ok &= within(v);
             n += 1;
         }
         (m, ok)
     }
-    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse")))]
+    #[cfg(not(all(target_arch = "x86_64", target_feature = "sse4.1")))]
     {
         let ok = vals.iter().fold(true, |ok, &v| ok & within(v));
-        if below {
-            (pack64(vals, |v| v < t), ok)
-        } else {
-            (pack64(vals, |v| v > t), ok)
-        }
+        (pack64(vals, side), ok)
     }
 }
 
@@ -1481,8 +1490,12 @@ mod tests {
             f32::INFINITY,
             f32::NEG_INFINITY,
             1e-40,
+            f32::NAN,
+            -f32::NAN,
+            f32::MAX,
+            0.25,
         ];
-        for len in [0usize, 1, 3, 4, 5, 31, 63, 64] {
+        for len in [0usize, 1, 3, 4, 5, 15, 16, 17, 31, 33, 48, 63, 64] {
             for round in 0..20 {
                 let vals: Vec<f32> = (0..len)
                     .map(|i| {
@@ -1494,7 +1507,7 @@ mod tests {
                     })
                     .collect();
                 for t in [0.0f32, 0.5, -0.25] {
-                    for lim in [f32::MAX, 0.5, f32::INFINITY] {
+                    for lim in [f32::MAX, 0.5, 0.25, 0.0, f32::INFINITY] {
                         let ok = vals.iter().all(|v| v.abs() <= lim);
                         let below = (pack64(&vals, |v| v < t), ok);
                         assert_eq!(pack64_f32(&vals, t, true, lim), below);
