@@ -299,8 +299,13 @@ def main():
         grids = [("cell 0.025", ["--cell-size", "0.025"])] if balls == 256 else \
             [("512", ["--resolution", "512"]), ("1024", ["--resolution", "1024"])]
         for label, flags in grids:
+            # Round-robin over the thread counts, as for the volumes.
+            all_runs = {t: [] for t in threads}
+            for _ in range(a.reps):
+                for t in threads:
+                    all_runs[t].append(run_blobby([scene, *flags], t))
             for t in threads:
-                runs = [run_blobby([scene, *flags], t) for _ in range(a.reps)]
+                runs = all_runs[t]
                 s = statistics.median(r[0] for r in runs)
                 rows.append(("blobby MC33", f"{balls} balls, {label}", t, s, None, runs[0][1]))
         if balls == 256 and os.path.exists(BLENDER_JSON):

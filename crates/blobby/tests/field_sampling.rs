@@ -123,7 +123,7 @@ fn auto_picks_and_limits_hold() {
     assert_eq!(a.triangle_soup(), b.triangle_soup());
     assert_eq!(sa.evaluated, sb.evaluated);
     assert!(sa.row_passes && !sb.row_passes);
-    // One small ball in a large box: the bricks it may cross are far less than an eighth of
+    // One small ball in a large box: the bricks it may cross are far less than a fifth of
     // the grid, so Auto goes brick by brick.
     let mut g = blobby::field::MetaGroup::new(blobby::field::Kernel::Wyvill, 0.5);
     g.push(blobby::field::MetaElement::ball(Vec3::ZERO, 0.5));

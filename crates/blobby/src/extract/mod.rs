@@ -65,7 +65,7 @@ pub enum NormalMode {
 pub enum FieldSampling {
     /// Into one dense array, then extracted in row passes, when that array is small (at most
     /// [`DENSE_FIELD_NODES`] nodes, and within the memory limit), the bricks the surface
-    /// may cross hold at least an eighth of the grid's nodes, and the normals are not grid
+    /// may cross hold at least a fifth of the grid's nodes, and the normals are not grid
     /// differences ([`NormalMode::Grid`]); else brick by brick.
     #[default]
     Auto,
@@ -422,7 +422,7 @@ fn use_dense(
             !grid_normals
                 && fits
                 && nodes <= DENSE_FIELD_NODES
-                && candidates as u64 * (BRICK * BRICK * BRICK) as u64 * 8 >= nodes
+                && candidates as u64 * (BRICK * BRICK * BRICK) as u64 * 5 >= nodes
         }
     })
 }
