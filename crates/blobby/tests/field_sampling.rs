@@ -166,3 +166,30 @@ fn auto_picks_and_limits_hold() {
         Err(ExtractError::Cancelled)
     ));
 }
+
+/// A field sampled into a dense array gives the same bytes on one thread and on several.
+#[test]
+fn dense_sampling_does_not_depend_on_threads() {
+    let field = example("figure.toml");
+    let o = opts(Method::Mc33, NormalMode::Gradient, FieldSampling::Dense);
+    let meshes: Vec<Mesh> = [1, 2, 3]
+        .into_iter()
+        .map(|threads| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                extract_field_stats(&*field, Resolution::Cells(70), &o)
+                    .unwrap()
+                    .0
+            })
+        })
+        .collect();
+    assert!(meshes[0].triangles.len() > 1000);
+    for m in &meshes[1..] {
+        assert_eq!(m.positions, meshes[0].positions);
+        assert_eq!(m.triangles, meshes[0].triangles);
+        assert_eq!(m.normals, meshes[0].normals);
+    }
+}
