@@ -76,14 +76,16 @@ fn bricks_and_dense_arrays_give_the_same_mesh() {
 }
 
 /// Grids cut through the surface (open meshes), with node counts along z of 8n + 1 (the
-/// last node layer its own chunk), 8n + 2 and 8n + 9, and large inside regions (a sphere
-/// that fills most of the grid, whose inner bricks are ruled out whole).
+/// last node layer its own chunk), 8n + 2, 8n (the last brick one cell short) and 8n + 5,
+/// and large inside regions: a sphere that fills most of the grid, whose inner bricks are
+/// ruled out whole, and grids whose top node layer (its own chunk) cuts through the
+/// sphere's inside.
 #[test]
 fn cut_grids_and_inside_regions_agree() {
     let field = example("csg.toml");
     let b = field.bounds();
     let size = b.size();
-    for (n, dims) in [[33u32, 20, 17], [9, 9, 10], [70, 19, 25]]
+    for (n, dims) in [[33u32, 20, 17], [9, 9, 10], [70, 19, 24], [40, 27, 29]]
         .into_iter()
         .enumerate()
     {
@@ -106,6 +108,19 @@ fn cut_grids_and_inside_regions_agree() {
         assert!(r.is_closed_manifold() && r.genus() == Some(0), "{r}");
         let v = 4.0 / 3.0 * std::f64::consts::PI;
         assert!((r.volume - v).abs() < 0.01 * v, "{r}");
+    }
+    // The lower part of the sphere on a grid of 8n + 1 node layers whose top layer, z = 0.3,
+    // lies inside over most of its area: the bricks below it that are wholly inside hand
+    // their constant up to that layer.
+    for (nxy, nz) in [(60u32, 33u32), (45, 17)] {
+        let h = 2.4 / (nxy - 1) as f32;
+        let grid = Grid3 {
+            origin: Vec3::new(-1.2, -1.2, -1.2),
+            spacing: Vec3::new(h, h, 1.5 / (nz - 1) as f32),
+            dims: [nxy, nxy, nz],
+        };
+        let m = agree(&sphere, grid, Method::Mc33, &format!("capped sphere {nz}"));
+        assert!(validate(&m).boundary_edges > 0);
     }
 }
 

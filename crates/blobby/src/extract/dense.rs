@@ -122,8 +122,10 @@ pub(crate) fn pack64_f32(vals: &[f32], t: f32, below: bool, lim: f32) -> (u64, b
             m |= (move_mask_i8_m128i(bytes) as u64 & 0xffff) << n;
             n += 16;
         }
+        // (`lim.abs()`: -0.0 admits what +0.0 does; a negative or NaN limit admits nothing.)
         let lanes: [u32; 4] = top.into();
-        let mut ok = lim >= 0.0 && lanes.iter().all(|&x| x <= lim.to_bits());
+        let mut ok =
+            vals.len() < 16 || (lim >= 0.0 && lanes.iter().all(|&x| x <= lim.abs().to_bits()));
         for &v in rest {
             m |= (side(v) as u64) << n;
             ok &= within(v);
@@ -1507,7 +1509,16 @@ mod tests {
                     })
                     .collect();
                 for t in [0.0f32, 0.5, -0.25] {
-                    for lim in [f32::MAX, 0.5, 0.25, 0.0, f32::INFINITY] {
+                    for lim in [
+                        f32::MAX,
+                        0.5,
+                        0.25,
+                        0.0,
+                        -0.0,
+                        -1.0,
+                        f32::NAN,
+                        f32::INFINITY,
+                    ] {
                         let ok = vals.iter().all(|v| v.abs() <= lim);
                         let below = (pack64(&vals, |v| v < t), ok);
                         assert_eq!(pack64_f32(&vals, t, true, lim), below);

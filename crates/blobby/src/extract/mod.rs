@@ -170,7 +170,7 @@ pub struct ExtractStats {
     pub surface_cells: u64,
     /// Seconds spent filling bricks (sampling the field), or in the row passes' first pass
     /// over the samples (classifying them, taking crossing parameters, counting cells and
-    /// triangles), summed over threads.
+    /// triangles), or both for a field sampled into a dense array, summed over threads.
     pub sample_seconds: f64,
     /// Seconds spent polygonising cells (row passes: writing vertices and triangles), summed
     /// over threads.
@@ -411,9 +411,10 @@ fn use_dense(
         }
         FieldSampling::Dense if grid_normals => {
             return Err(ExtractError::Input(
-                "normals by grid differences need the field sampled brick by brick \
-                 (dense sampling holds only the signs of bricks the surface cannot cross); \
-                 use normals from the gradient or the faces, or brick sampling"
+                "normals by grid differences (asked for, or standing in for a gradient the \
+                 source does not have) need the field sampled brick by brick (dense sampling \
+                 holds only the signs of bricks the surface cannot cross); use normals from \
+                 the faces, or brick sampling"
                     .into(),
             ));
         }

@@ -4,10 +4,13 @@
 //! the brick extractor's); bricks it cannot cross, and blocks of them that the octree ruled
 //! out, get a constant of their side's sign: `-1` inside, and outside the array's initial
 //! zeros (zero counts as outside), so that pages that only outside bricks cover are never
-//! written. No edge between two nodes of one such brick can
-//! be crossed, so the constants never place a vertex: every crossed edge lies in bricks
-//! whose values were filled, and where a filled brick shares nodes with a constant one the
-//! filled values are written last.
+//! written. Every cell lies in one brick and reads only that brick's nodes; a brick whose
+//! range excludes zero has all its nodes on one side (given a range that bounds the values
+//! as evaluated), so no cell of a constant brick is crossed and the constants never place a
+//! vertex or stand in a crossed cell's corner: those lie in bricks whose values were filled,
+//! and where a filled brick shares nodes with a constant one the filled values are written
+//! last. (Where rounding takes a value past a range that should bound it, the brick path can
+//! leave a gap; here the array still holds one value per node, and the mesh stays closed.)
 //!
 //! The array is written in parallel by brick layer: layer `c` owns node layers
 //! `8c .. 8c + 8`, and the top faces of its filled bricks (node layer `8c + 8`, owned by the
