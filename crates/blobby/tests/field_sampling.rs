@@ -30,20 +30,16 @@ fn agree(field: &dyn Field, grid: Grid3, method: Method, what: &str) -> Mesh {
     let (b, sb) = extract(&src, &o(FieldSampling::Bricks)).unwrap();
     let (d, sd) = extract(&src, &o(FieldSampling::Dense)).unwrap();
     assert!(!b.triangles.is_empty(), "{what}");
-    assert_eq!(b.positions.len(), d.positions.len(), "{what}");
-    assert_eq!(b.triangle_soup(), d.triangle_soup(), "{what}");
+    assert!(!b.normals.is_empty(), "{what}");
+    if let Some(e) = b.difference(&d, 1e-5) {
+        panic!("{what}: {e}");
+    }
     assert_eq!(sb.surface_cells, sd.surface_cells, "{what}");
     assert_eq!(
         sb.boundary_crossings > 0,
         sd.boundary_crossings > 0,
         "{what}"
     );
-    let (nb, nd) = (b.normals_by_position(), d.normals_by_position());
-    for (x, y) in nb.iter().zip(&nd) {
-        assert_eq!(x.0, y.0, "{what}");
-        let e = Vec3::from(x.1).distance(Vec3::from(y.1));
-        assert!(e < 1e-5, "{what}: normals {:?} vs {:?}", x.1, y.1);
-    }
     d
 }
 

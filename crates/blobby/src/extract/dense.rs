@@ -1579,22 +1579,18 @@ mod tests {
                         extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &by_brick)
                             .unwrap();
                     let what = format!("case {n} variant {variant} {method:?}");
-                    assert!(!a.triangles.is_empty(), "{what}");
-                    assert_eq!(a.positions.len(), b.positions.len(), "{what}");
-                    assert_eq!(a.triangle_soup(), b.triangle_soup(), "{what}");
+                    assert!(!a.triangles.is_empty() && !a.normals.is_empty(), "{what}");
+                    // Normals: the same per position to rounding (the face normals that
+                    // stand in at added vertices are summed in triangle order).
+                    if let Some(e) = a.difference(&b, 1e-5) {
+                        panic!("{what}: {e}");
+                    }
                     assert_eq!(sa.surface_cells, sb.surface_cells, "{what}");
                     assert_eq!(
                         sa.boundary_crossings > 0,
                         sb.boundary_crossings > 0,
                         "{what}"
                     );
-                    // Normals: the same per position (to rounding: the face normals that
-                    // stand in at added vertices are summed in triangle order).
-                    for (x, y) in a.normals_by_position().iter().zip(&b.normals_by_position()) {
-                        assert_eq!(x.0, y.0, "{what}");
-                        let d = Vec3::from(x.1).distance(Vec3::from(y.1));
-                        assert!(d < 1e-5, "{what}: normals {:?} vs {:?}", x.1, y.1);
-                    }
                 }
             }
         }

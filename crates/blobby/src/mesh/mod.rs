@@ -74,6 +74,54 @@ impl Mesh {
         v
     }
 
+    /// How `self` and `other` differ as surfaces, when they do: `None` when they have the
+    /// same vertex count, the same triangles at the same points (in any vertex order, see
+    /// [`Mesh::triangle_soup`]) and, vertex by vertex, normals within `normal_tolerance` of
+    /// each other (distance between the vectors); else the first difference, in words.
+    pub fn difference(&self, other: &Mesh, normal_tolerance: f32) -> Option<String> {
+        if self.positions.len() != other.positions.len() {
+            return Some(format!(
+                "{} vertices against {}",
+                self.positions.len(),
+                other.positions.len()
+            ));
+        }
+        let (a, b) = (self.triangle_soup(), other.triangle_soup());
+        if a != b {
+            let at = a
+                .iter()
+                .zip(&b)
+                .position(|(x, y)| x != y)
+                .unwrap_or(a.len().min(b.len()));
+            return Some(format!(
+                "{} triangles against {}, the sorted soups differing first at {at}",
+                a.len(),
+                b.len()
+            ));
+        }
+        if self.normals.len() != other.normals.len() {
+            return Some(format!(
+                "{} normals against {}",
+                self.normals.len(),
+                other.normals.len()
+            ));
+        }
+        let (na, nb) = (self.normals_by_position(), other.normals_by_position());
+        for (x, y) in na.iter().zip(&nb) {
+            let d = glam::Vec3::from(x.1).distance(glam::Vec3::from(y.1));
+            let close = d <= normal_tolerance; // false for NaN
+            if x.0 != y.0 || !close {
+                return Some(format!(
+                    "normals {:?} against {:?} at {:?}",
+                    x.1,
+                    y.1,
+                    x.0.map(f32::from_bits)
+                ));
+            }
+        }
+        None
+    }
+
     /// Replaces every position `p` by `f(p)`. Normals are left unchanged: recompute them
     /// (e.g. with [`face_normals_into`]) after a transform that is not a rotation,
     /// translation or uniform scale.
@@ -275,6 +323,38 @@ pub(crate) mod test_shapes {
 mod tests {
     use super::test_shapes::*;
     use super::*;
+
+    /// The same surface in another vertex order has no difference; a moved vertex, a turned
+    /// normal, a flipped triangle or a missing vertex is one.
+    #[test]
+    fn difference_sees_what_changed() {
+        let mut m = cube();
+        face_normals_into(&mut m);
+        // Vertices in reverse order, triangles renumbered and rotated.
+        let n = m.positions.len() as u32;
+        let mut r = Mesh::new();
+        r.positions = m.positions.iter().rev().copied().collect();
+        r.normals = m.normals.iter().rev().copied().collect();
+        r.triangles = m
+            .triangles
+            .iter()
+            .map(|t| [n - 1 - t[1], n - 1 - t[2], n - 1 - t[0]])
+            .collect();
+        assert_eq!(m.difference(&r, 0.0), None);
+        let mut moved = r.clone();
+        moved.positions[0][0] += 1e-6;
+        assert!(m.difference(&moved, 0.0).is_some());
+        let mut turned = r.clone();
+        turned.normals[3] = [0.0, 0.0, 1.0];
+        assert!(m.difference(&turned, 1e-3).is_some());
+        assert_eq!(m.difference(&turned, 2.0), None);
+        let mut flipped = r.clone();
+        flipped.triangles[0].swap(0, 1);
+        assert!(m.difference(&flipped, 0.0).is_some());
+        let mut fewer = r.clone();
+        fewer.positions.pop();
+        assert!(m.difference(&fewer, 0.0).is_some());
+    }
 
     #[test]
     fn flip_negates_volume_and_normals() {
