@@ -33,6 +33,7 @@
 
 use crate::grid::{CORNERS, EDGES};
 use glam::Vec3;
+use std::sync::OnceLock;
 
 /// Cache keys: rule, face decisions and sign configuration (see `cache_key`).
 const KEYS: usize = 2 << 14;
@@ -476,20 +477,54 @@ impl CellPolygons {
         self.cache[key].as_deref()
     }
 
-    /// The inline triangulation under `key`: length 0 when there is none (not cached yet,
-    /// or with added vertices or more than [`Flat::MAX`] triangles).
+    /// The inline triangulation under `key` as its packed word: bits 0..4 the triangle
+    /// count, then four bits per corner (edges 0..12), triangle by triangle; 0 when there is
+    /// none (not cached yet, or with added vertices or more than [`Flat::MAX`] triangles).
+    #[inline]
+    pub(crate) fn flat_word(&self, key: usize) -> u64 {
+        self.flat[key / FLAT_BLOCK]
+            .as_ref()
+            .map_or(0, |b| b[key % FLAT_BLOCK])
+    }
+
+    /// The inline triangulation under `key`, unpacked (see [`CellPolygons::flat_word`]).
     #[inline]
     pub(crate) fn flat_at(&self, key: usize) -> Flat {
-        // Bits 0..4 the count, then four bits per corner (edges 0..12), triangle by triangle.
-        let w = self.flat[key / FLAT_BLOCK]
-            .as_ref()
-            .map_or(0, |b| b[key % FLAT_BLOCK]);
+        let w = self.flat_word(key);
         Flat {
             len: (w & 15) as u8,
             tris: std::array::from_fn(|t| {
                 std::array::from_fn(|c| ((w >> (4 + 4 * (3 * t + c))) & 15) as u8)
             }),
         }
+    }
+
+    /// The packed inline triangulation (see [`CellPolygons::flat_word`]) of each sign
+    /// configuration whose signs alone decide it: every configuration under the classic rule;
+    /// under MC33 those with no ambiguous face and no interior test. 0 for the others and
+    /// where there is no inline form. Built once, shared by all threads: a cell found here
+    /// needs neither its corner values nor the per-thread cache.
+    pub(crate) fn sign_table(rule: CellRule) -> &'static [u64; 256] {
+        static TABLES: OnceLock<[[u64; 256]; 2]> = OnceLock::new();
+        let tables = TABLES.get_or_init(|| {
+            let mut out = [[0u64; 256]; 2];
+            for (table, rule) in out.iter_mut().zip([CellRule::Mc33, CellRule::Classic]) {
+                let mut cell = CellPolygons::default();
+                for config in 1..255u8 {
+                    if rule == CellRule::Mc33 && AMBIGUOUS_FACES[config as usize] != 0 {
+                        continue;
+                    }
+                    // No face is ambiguous, so the face decisions are all 0 and the values'
+                    // magnitudes do not matter: the cache holds it under that key, or not at
+                    // all (interior test).
+                    let v = std::array::from_fn(|c| if config >> c & 1 == 1 { -1.0 } else { 1.0 });
+                    cell.build(&v, rule);
+                    table[config as usize] = cell.flat_word(cache_key(config, 0, rule));
+                }
+            }
+            out
+        });
+        &tables[(rule == CellRule::Classic) as usize]
     }
 
     /// Triangulates one cell with corner values `v` (relative to the iso level). Returns the
@@ -798,6 +833,49 @@ impl CellPolygons {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The shared table of sign-decided triangulations holds what a thread's cache holds
+    /// under those keys, built from random values; every other configuration is 0 there.
+    #[test]
+    fn sign_table_is_the_cache() {
+        let mut seed = 11u64;
+        let mut next = move || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        for rule in [CellRule::Mc33, CellRule::Classic] {
+            let table = CellPolygons::sign_table(rule);
+            let mut cell = CellPolygons::default();
+            let mut seen = [false; 256];
+            for _ in 0..40_000 {
+                let v: [f32; 8] = std::array::from_fn(|_| next());
+                let config = (0..8).fold(0usize, |m, c| m | ((v[c] < 0.0) as usize) << c);
+                seen[config] = true;
+                cell.build(&v, rule);
+            }
+            let mut inline = 0;
+            for config in 0..256 {
+                assert!(seen[config], "{rule:?}: configuration {config} never drawn");
+                let cached = cell.flat_word(cache_key(config as u8, 0, rule));
+                if rule == CellRule::Mc33 && AMBIGUOUS_FACES[config] != 0 {
+                    assert_eq!(table[config], 0, "{rule:?}: ambiguous {config}");
+                    continue;
+                }
+                assert_eq!(table[config], cached, "{rule:?}: configuration {config}");
+                inline += (cached != 0) as usize;
+            }
+            // Classic: every crossed configuration but the 24 seven-sided polygons (fanned
+            // about an added centre); MC33: fewer, those without ambiguous faces and
+            // without the interior test (126).
+            let want = if rule == CellRule::Classic { 230 } else { 126 };
+            assert!(
+                inline >= want,
+                "{rule:?}: {inline} configurations in the table"
+            );
+        }
+    }
 
     /// Inline triangulations are the cached ones, for every key they hold, both rules.
     #[test]

@@ -26,6 +26,7 @@ use crate::mesh::Mesh;
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 use std::cell::RefCell;
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Instant;
 
@@ -438,9 +439,10 @@ const CONFIG_OF_ROW_BITS: [u8; 256] = {
     out
 };
 
-/// The sign configuration of the cell at bit `b` of a [`CellWord`].
+/// The row bits (the index of [`CONFIG_OF_ROW_BITS`]) of the cell at bit `b` of a
+/// [`CellWord`].
 #[inline]
-fn config_at(cw: &CellWord, b: usize) -> u8 {
+fn row_bits_at(cw: &CellWord, b: usize) -> usize {
     // The two nodes of each row at b and b + 1 (the second from the next word when b = 63).
     let n = if b < 63 {
         let r = cw.rows.map(|x| x >> b);
@@ -449,7 +451,31 @@ fn config_at(cw: &CellWord, b: usize) -> u8 {
         let r: [u64; 4] = std::array::from_fn(|i| (cw.rows[i] >> 63) | cw.next[i]);
         r[0] | (r[1] << 2) | (r[2] << 4) | (r[3] << 6)
     };
-    CONFIG_OF_ROW_BITS[n as usize]
+    n as usize
+}
+
+/// [`CellPolygons::sign_table`] indexed by row bits instead of the configuration.
+fn row_bits_table(rule: CellRule) -> &'static [u64; 256] {
+    static TABLES: OnceLock<[[u64; 256]; 2]> = OnceLock::new();
+    let tables = TABLES.get_or_init(|| {
+        [CellRule::Mc33, CellRule::Classic].map(|rule| {
+            let by_config = CellPolygons::sign_table(rule);
+            std::array::from_fn(|n| by_config[CONFIG_OF_ROW_BITS[n] as usize])
+        })
+    });
+    &tables[(rule == CellRule::Classic) as usize]
+}
+
+/// Writes the triangles of the packed inline triangulation `w` (see
+/// [`CellPolygons::flat_word`]) into `out` (exactly as many), each corner as its vertex
+/// number in `ids`; `FLIP` reverses them.
+#[inline(always)]
+fn put_packed<const FLIP: bool>(out: &mut [[u32; 3]], w: u64, ids: &[u32; IDS]) {
+    for (t, o) in out.iter_mut().enumerate() {
+        let c = w >> (4 + 12 * t);
+        let g = [c, c >> 4, c >> 8].map(|x| ids[(x & 15) as usize]);
+        *o = if FLIP { [g[0], g[2], g[1]] } else { g };
+    }
 }
 
 /// Where the nodes lie: world position `origin + axes * (i, j, k)`.
@@ -582,6 +608,7 @@ fn count_cells<N: Nodes>(
     sc: &mut SlabCount,
 ) {
     let ncells = nodes.dims()[0] - 1;
+    let table = row_bits_table(rule);
     for w in 0..ncells.div_ceil(64) {
         let cw = cell_word(rows, w, ncells);
         let mut active = cw.active;
@@ -589,12 +616,18 @@ fn count_cells<N: Nodes>(
         while active != 0 {
             let b = active.trailing_zeros() as usize;
             active &= active - 1;
+            let n = row_bits_at(&cw, b);
+            let packed = table[n];
+            if packed != 0 {
+                sc.tris += packed & 15;
+                continue;
+            }
             let i = w * 64 + b;
-            let config = config_at(&cw, b);
+            let config = CONFIG_OF_ROW_BITS[n];
             let (key, loaded) = cell.key(config, || corner_values(nodes, i, j, k), rule);
-            let f = cell.flat_at(key);
-            if f.len != 0 {
-                sc.tris += f.len as u64;
+            let packed = cell.flat_word(key);
+            if packed != 0 {
+                sc.tris += packed & 15;
                 continue;
             }
             let (nt, ne) = match cell.cached_at(key).ok_or(loaded) {
@@ -1250,6 +1283,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
     let [nx, ny, nz] = ctx.dims;
     let ncells = nx - 1;
     let rule = ctx.rule;
+    let table = row_bits_table(rule);
     let (nt, nx_) = CELL.with(|cell| {
         let mut cell = cell.borrow_mut();
         // Triangles and added vertices written (locals, so that they stay in registers).
@@ -1317,7 +1351,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                         let b = active.trailing_zeros() as usize;
                         active &= active - 1;
                         let i = w * 64 + b;
-                        let config = config_at(&cw, b);
+                        let n = row_bits_at(&cw, b);
                         // Every edge's vertex by rank: the stream's crossed edges before
                         // position i, and the one at i for edges at dx = 1. Edges that are
                         // not crossed get unused numbers.
@@ -1329,14 +1363,33 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                             let s = s as usize;
                             ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
                         }
-                        let (key, loaded) = cell.key(config, || ctx.corner_values(i, j, k), rule);
-                        let f = cell.flat_at(key);
-                        if f.len != 0 {
-                            let n = f.len as usize;
-                            put_tris::<FLIP>(&mut tri[nt..nt + n], &f.tris, &ids);
-                            nt += n;
+                        // The inline triangulation: from the shared table when the signs
+                        // decide it, else from this thread's cache under the cell's key.
+                        let mut packed = table[n];
+                        let mut key_loaded = None;
+                        if packed == 0 {
+                            let config = CONFIG_OF_ROW_BITS[n];
+                            let (key, loaded) =
+                                cell.key(config, || ctx.corner_values(i, j, k), rule);
+                            packed = cell.flat_word(key);
+                            key_loaded = Some((key, loaded));
+                        }
+                        if packed != 0 {
+                            let len = (packed & 15) as usize;
+                            if len <= 4 && nt + 4 <= tri.len() {
+                                // Four triangles whatever the count, without a branch on it:
+                                // those past the count are overwritten by the next cells.
+                                put_packed::<FLIP>(&mut tri[nt..nt + 4], packed, &ids);
+                            } else {
+                                put_packed::<FLIP>(&mut tri[nt..nt + len], packed, &ids);
+                            }
+                            nt += len;
                             continue;
                         }
+                        // (Here the table had no entry, so the key was taken above.)
+                        let (key, loaded) = key_loaded.unwrap_or_else(|| {
+                            cell.key(CONFIG_OF_ROW_BITS[n], || ctx.corner_values(i, j, k), rule)
+                        });
                         let origin = DVec3::new(i as f64, j as f64, k as f64);
                         let tris = match cell.cached_at(key).ok_or(loaded) {
                             Ok(c) => {
