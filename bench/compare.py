@@ -8,8 +8,16 @@
 On first use it makes a virtual environment under $BLOBBY_BENCH (default ~/.cache/blobby-bench),
 installs the peers there from PyPI (pinned below) and runs itself again inside it. It builds
 blobby (release), writes the volumes and scenes into $BLOBBY_BENCH/data, runs every tool --reps
-times and prints one markdown table: tool, data, threads, median seconds, voxels per second,
+times (round-robin: each round runs every tool and thread count once, after one warm-up run of
+each peer, with a short rest before each run) and prints one markdown table: tool, data, threads, median seconds, voxels per second,
 triangles, and the ratio of the tool's time to blobby's (Marching Cubes 33, same threads).
+
+Two protocols (--protocol). `process`, the default: every timed run of every tool is a new
+process, blobby's command line or a new Python for a peer (which first runs the peer on a 16^3
+corner to load and initialise it), round-robin with a short rest before each run. `library`:
+every tool extracts again and again in one process (blobby through examples/extract_loop), the
+first run left out; the application that embeds an extractor. The two differ on this machine
+because memory that a process touches for the first time costs more than memory it reuses.
 
 What is timed: extraction alone. For blobby, the `extract` stage of `blobby mesh --timings`
 (classification, counting, vertices, triangles: everything between the volume in memory and the
@@ -38,6 +46,13 @@ DATA = os.path.join(CACHE, "data")
 PEERS = ["numpy==2.4.6", "scikit-image==0.26.0", "vtk==9.7.2", "PyMCubes==0.1.6"]
 BLOBBY = os.path.join(ROOT, "target", "release", "blobby")
 BLENDER_JSON = os.path.join(ROOT, "..", "shared", "bench", "blender", "many_res0.025.json")
+
+
+# Seconds of rest before each timed run. Without it, a run that starts right after VTK's
+# extraction takes up to twice as long (measured: blobby on the gyroid 0.18 s median against
+# 0.089 s with 0.1 s of rest; VTK's worker threads seem to stay busy for a moment after their
+# work is done), so the order of the round-robin would decide the table.
+PAUSE = 0.2
 
 
 def ensure_venv():
@@ -213,14 +228,39 @@ def peer_runners(vol, iso):
     return runners
 
 
-def median_time(run, reps):
-    times, result = [], None
-    run()  # warm-up
-    for _ in range(reps):
-        t = time.perf_counter()
-        result = run()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), result
+def worker(tool, path, iso, threads):
+    """One timed extraction by a peer in this (new) process: prints {seconds, triangles}.
+    The peer is first run on a 16^3 corner of the volume, which loads and initialises the
+    library without warming the memory that the full extraction will use."""
+    import numpy as np
+
+    vol = np.load(path)
+    iso, threads = float(iso), int(threads)
+    small = np.ascontiguousarray(vol[:16, :16, :16])
+    peer_runners(small, iso)[tool][1]()
+    t, run = peer_runners(vol, iso)[tool]
+    assert t == threads, (tool, t, threads)
+    t0 = time.perf_counter()
+    tris = run()
+    print(json.dumps({"seconds": time.perf_counter() - t0, "triangles": tris}))
+
+
+def run_peer_process(tool, path, iso, threads):
+    """(seconds, triangles) of one run of `tool` in a new Python process."""
+    out = subprocess.run([sys.executable, os.path.abspath(__file__), "--worker", tool, path,
+                          str(iso), str(threads)], capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return r["seconds"], r["triangles"]
+
+
+def run_blobby_library(path, iso, method, threads, reps):
+    """(median seconds of the runs after the first, triangles) of `reps` + 1 extractions in
+    one process (examples/extract_loop)."""
+    exe = os.path.join(ROOT, "target", "release", "examples", "extract_loop")
+    out = subprocess.run([exe, path, str(iso), method, str(threads), str(reps + 1)],
+                         capture_output=True, text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return r["rest_median"], r["triangles"]
 
 
 # ------------------------------------------------------------------------------------------
@@ -236,7 +276,16 @@ def main():
     ap.add_argument("--peers", default="vtk,skimage,pymcubes",
                     help="which peers to run (skimage and PyMCubes are slow on big volumes)")
     ap.add_argument("--quick", action="store_true", help="blobs256 and the 256-ball scene only")
+    ap.add_argument("--protocol", choices=("process", "library"), default="process",
+                    help="process: every timed run of every tool in a new process (blobby's "
+                         "command line; each peer in a new Python); library: every tool "
+                         "extracts again and again in one process (blobby through "
+                         "examples/extract_loop), the first run left out")
+    ap.add_argument("--worker", nargs=4, metavar=("TOOL", "VOLUME", "ISO", "THREADS"),
+                    help=argparse.SUPPRESS)
     a = ap.parse_args()
+    if a.worker:
+        return worker(*a.worker)
     if a.quick:
         a.volumes, a.scenes = "blobs256", "256"
     ensure_venv()
@@ -244,7 +293,8 @@ def main():
 
     threads = [int(t) for t in a.threads.split(",")]
     subprocess.check_call(["cargo", "build", "--quiet", "--release", "-p", "blobby", "--example",
-                           "read_bound", "--example", "phantom"], cwd=ROOT)
+                           "read_bound", "--example", "phantom", "--example", "extract_loop"],
+                          cwd=ROOT)
     subprocess.check_call(["cargo", "build", "--quiet", "--release", "-p", "blobby-cli"], cwd=ROOT)
     names = [v for v in a.volumes.split(",") if v]
     vols = make_volumes(names, a.ct_slices)
@@ -255,13 +305,43 @@ def main():
         best = {}
         configs = [(m, label, t) for m, label in (("mc33", "blobby MC33"), ("mc", "blobby classic"))
                    for t in threads]
-        # Round-robin over the configurations, so that a burst of load on this shared machine
-        # does not fall on one configuration's runs alone.
+        vol = np.load(path)
+        want = set(a.peers.split(","))
+        peers = []
+        for tool, (t, run) in peer_runners(vol, iso).items():
+            key = "vtk" if tool.startswith("vtk") else tool.split()[0].lower().replace("-", "")
+            if key not in want and not (key == "scikitimage" and "skimage" in want):
+                continue
+            if t in threads:
+                peers.append((tool, t, run))
         all_runs = {c: [] for c in configs}
-        for _ in range(a.reps):
+        peer_runs = {tool: [] for tool, _, _ in peers}
+        peer_tris = {}
+        if a.protocol == "process":
+            # Round-robin over every configuration, blobby's and the peers', so that a burst
+            # of load on this shared machine does not fall on one configuration's runs alone.
+            for _ in range(a.reps):
+                for c in configs:
+                    time.sleep(PAUSE)
+                    all_runs[c].append(
+                        run_blobby(["--volume", path, "--iso", str(iso), "--method", c[0]], c[2]))
+                for tool, t, _ in peers:
+                    time.sleep(PAUSE)
+                    s, peer_tris[tool] = run_peer_process(tool, path, iso, t)
+                    peer_runs[tool].append(s)
+        else:
+            # Each configuration repeats in its own process: blocks, not a round-robin.
             for c in configs:
-                all_runs[c].append(
-                    run_blobby(["--volume", path, "--iso", str(iso), "--method", c[0]], c[2]))
+                time.sleep(PAUSE)
+                s, tris = run_blobby_library(path, iso, c[0], c[2], a.reps)
+                all_runs[c].append((s, tris, 0, 0))
+            for tool, _, run in peers:
+                time.sleep(PAUSE)
+                run()  # warm-up, left out as blobby's first run is
+                for _ in range(a.reps):
+                    t0 = time.perf_counter()
+                    peer_tris[tool] = run()
+                    peer_runs[tool].append(time.perf_counter() - t0)
         for method, label, t in configs:
             runs = all_runs[(method, label, t)]
             s = statistics.median(r[0] for r in runs)
@@ -269,7 +349,7 @@ def main():
             if method == "mc33":
                 best[t] = s
                 rss = max(r[2] for r in runs)
-                if t == threads[-1]:
+                if t == threads[-1] and a.protocol == "process":
                     vol_bytes = voxels * np.load(path, mmap_mode="r").dtype.itemsize
                     mesh = runs[0][1] * 12 + runs[0][3] * 12  # positions + triangles
                     notes.append(f"{name}: peak resident memory {rss / 2**20:.0f} MiB = volume "
@@ -281,16 +361,8 @@ def main():
             rows.append(("read once (bound)", name, t, b, voxels, None))
             notes.append(f"{name}: blobby MC33 at {t} thread(s) takes {best[t] / b:.1f}x the "
                          f"read-once bound")
-        vol = np.load(path)
-        want = set(a.peers.split(","))
-        for tool, (t, run) in peer_runners(vol, iso).items():
-            key = "vtk" if tool.startswith("vtk") else tool.split()[0].lower().replace("-", "")
-            if key not in want and not (key == "scikitimage" and "skimage" in want):
-                continue
-            if t not in threads:
-                continue
-            s, tris = median_time(run, a.reps)
-            rows.append((tool, name, t, s, voxels, tris))
+        for tool, t, _ in peers:
+            rows.append((tool, name, t, statistics.median(peer_runs[tool]), voxels, peer_tris[tool]))
         del vol
     # Metaball scenes.
     for balls in [int(b) for b in a.scenes.split(",") if b]:
@@ -303,6 +375,7 @@ def main():
             all_runs = {t: [] for t in threads}
             for _ in range(a.reps):
                 for t in threads:
+                    time.sleep(PAUSE)
                     all_runs[t].append(run_blobby([scene, *flags], t))
             for t in threads:
                 runs = all_runs[t]
@@ -318,7 +391,7 @@ def main():
     # Table.
     ref = {(r[1], r[2]): r[3] for r in rows if r[0] == "blobby MC33"}
     print(f"\nMachine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs; "
-          f"{platform.platform()}; reps {a.reps}\n")
+          f"{platform.platform()}; reps {a.reps}; protocol {a.protocol}\n")
     print("| tool | data | threads | median s | voxels/s | triangles | time / blobby MC33 |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for tool, data, t, s, voxels, tris in rows:

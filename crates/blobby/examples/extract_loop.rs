@@ -20,7 +20,10 @@ fn main() {
     let threads: usize = args
         .get(3)
         .map_or(1, |t| t.parse().expect("a thread count"));
-    let reps: usize = args.get(4).map_or(20, |r| r.parse().expect("a count"));
+    let reps: usize = args
+        .get(4)
+        .map_or(20, |r| r.parse().expect("a count"))
+        .max(1);
     let file = blobby::io::read_volume(std::path::Path::new(&args[0]), &Default::default())
         .unwrap_or_else(|e| {
             eprintln!("error: {e}");
@@ -58,9 +61,14 @@ fn main() {
         }
     }
     let first = times[0];
+    // The median of the runs after the first (the first pays for the first touch of the
+    // process's memory): what an application that extracts again and again sees.
+    let mut rest = times[1.min(reps - 1)..].to_vec();
+    rest.sort_by(f64::total_cmp);
+    let rest_median = rest[rest.len() / 2];
     times.sort_by(f64::total_cmp);
     println!(
-        "{{\"first\": {:.4}, \"median\": {:.4}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}, \"first_pass1_cpu\": {:.4}, \"first_cells_cpu\": {:.4}}}",
+        "{{\"first\": {:.4}, \"median\": {:.4}, \"rest_median\": {rest_median:.5}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}, \"first_pass1_cpu\": {:.4}, \"first_cells_cpu\": {:.4}}}",
         first,
         times[reps / 2],
         times[0],
