@@ -13,8 +13,8 @@ each peer, with a short rest before each run) and prints one markdown table: too
 triangles, and the ratio of the tool's time to blobby's (Marching Cubes 33, same threads).
 
 Two protocols (--protocol). `process`, the default: every timed run of every tool is a new
-process, blobby's command line or a new Python for a peer (which first runs the peer on a 16^3
-corner to load and initialise it), round-robin with a short rest before each run. `library`:
+process, blobby's command line or a new Python for a peer (which first runs the peer on a small
+ball to load and initialise it), round-robin with a short rest before each run. `library`:
 every tool extracts again and again in one process (blobby through examples/extract_loop), the
 first run left out; the application that embeds an extractor. The two differ on this machine
 because memory that a process touches for the first time costs more than memory it reuses.
@@ -230,13 +230,15 @@ def peer_runners(vol, iso):
 
 def worker(tool, path, iso, threads):
     """One timed extraction by a peer in this (new) process: prints {seconds, triangles}.
-    The peer is first run on a 16^3 corner of the volume, which loads and initialises the
-    library without warming the memory that the full extraction will use."""
+    The peer is first run on a small ball (16^3 samples of the volume's type), which loads
+    and initialises the library without warming the memory that the full extraction uses."""
     import numpy as np
 
     vol = np.load(path)
     iso, threads = float(iso), int(threads)
-    small = np.ascontiguousarray(vol[:16, :16, :16])
+    r = np.linalg.norm(np.indices((16, 16, 16)) - 7.5, axis=0)
+    step = 10.0 if np.issubdtype(vol.dtype, np.integer) else 0.1
+    small = (iso + (r - 5.0) * step).astype(vol.dtype)
     peer_runners(small, iso)[tool][1]()
     t, run = peer_runners(vol, iso)[tool]
     assert t == threads, (tool, t, threads)

@@ -502,14 +502,17 @@ impl CellPolygons {
     /// The packed inline triangulation (see [`CellPolygons::flat_word`]) of each sign
     /// configuration whose signs alone decide it: every configuration under the classic rule;
     /// under MC33 those with no ambiguous face and no interior test. 0 for the others and
-    /// where there is no inline form. Built once, shared by all threads: a cell found here
-    /// needs neither its corner values nor the per-thread cache.
-    pub(crate) fn sign_table(rule: CellRule) -> &'static [u64; 256] {
+    /// where there is no inline form. Built once, by the first caller with its own cache
+    /// (which gains those entries), and shared by all threads: a cell found here needs
+    /// neither its corner values nor the per-thread cache. (A cache of its own, freed after,
+    /// would raise the allocator's threshold for mapping large blocks and, through it, the
+    /// peak memory of the extraction that follows, by 4 MiB on blobs 512³.)
+    pub(crate) fn sign_table(&mut self, rule: CellRule) -> &'static [u64; 256] {
         static TABLES: OnceLock<[[u64; 256]; 2]> = OnceLock::new();
         let tables = TABLES.get_or_init(|| {
             let mut out = [[0u64; 256]; 2];
+            let cell = self;
             for (table, rule) in out.iter_mut().zip([CellRule::Mc33, CellRule::Classic]) {
-                let mut cell = CellPolygons::default();
                 for config in 1..255u8 {
                     if rule == CellRule::Mc33 && AMBIGUOUS_FACES[config as usize] != 0 {
                         continue;
@@ -846,8 +849,8 @@ mod tests {
             ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         };
         for rule in [CellRule::Mc33, CellRule::Classic] {
-            let table = CellPolygons::sign_table(rule);
             let mut cell = CellPolygons::default();
+            let table = CellPolygons::default().sign_table(rule);
             let mut seen = [false; 256];
             for _ in 0..40_000 {
                 let v: [f32; 8] = std::array::from_fn(|_| next());

@@ -454,12 +454,13 @@ fn row_bits_at(cw: &CellWord, b: usize) -> usize {
     n as usize
 }
 
-/// [`CellPolygons::sign_table`] indexed by row bits instead of the configuration.
-fn row_bits_table(rule: CellRule) -> &'static [u64; 256] {
+/// [`CellPolygons::sign_table`] indexed by row bits instead of the configuration (`cell`
+/// builds it on first use).
+fn row_bits_table(rule: CellRule, cell: &mut CellPolygons) -> &'static [u64; 256] {
     static TABLES: OnceLock<[[u64; 256]; 2]> = OnceLock::new();
     let tables = TABLES.get_or_init(|| {
         [CellRule::Mc33, CellRule::Classic].map(|rule| {
-            let by_config = CellPolygons::sign_table(rule);
+            let by_config = cell.sign_table(rule);
             std::array::from_fn(|n| by_config[CONFIG_OF_ROW_BITS[n] as usize])
         })
     });
@@ -608,7 +609,7 @@ fn count_cells<N: Nodes>(
     sc: &mut SlabCount,
 ) {
     let ncells = nodes.dims()[0] - 1;
-    let table = row_bits_table(rule);
+    let table = row_bits_table(rule, cell);
     for w in 0..ncells.div_ceil(64) {
         let cw = cell_word(rows, w, ncells);
         let mut active = cw.active;
@@ -1283,9 +1284,9 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
     let [nx, ny, nz] = ctx.dims;
     let ncells = nx - 1;
     let rule = ctx.rule;
-    let table = row_bits_table(rule);
     let (nt, nx_) = CELL.with(|cell| {
         let mut cell = cell.borrow_mut();
+        let table = row_bits_table(rule, &mut cell);
         // Triangles and added vertices written (locals, so that they stay in registers).
         let mut nt = 0usize;
         let mut nx_ = 0usize;
