@@ -8,13 +8,13 @@
 On first use it makes a virtual environment under $BLOBBY_BENCH (default ~/.cache/blobby-bench),
 installs the peers there from PyPI (pinned below) and runs itself again inside it. It builds
 blobby (release), writes the volumes and scenes into $BLOBBY_BENCH/data, runs every tool --reps
-times (round-robin: each round runs every tool and thread count once, after one warm-up run of
-each peer, with a short rest before each run) and prints one markdown table: tool, data, threads, median seconds, voxels per second,
+times and prints one markdown table: tool, data, threads, median seconds, voxels per second,
 triangles, and the ratio of the tool's time to blobby's (Marching Cubes 33, same threads).
 
 Two protocols (--protocol). `process`, the default: every timed run of every tool is a new
 process, blobby's command line or a new Python for a peer (which first runs the peer on a small
-ball to load and initialise it), round-robin with a short rest before each run. `library`:
+ball to load and initialise it), in rounds over every tool, each round in its own seeded order,
+with a short rest before each run. `library`:
 every tool extracts again and again in one process (blobby through examples/extract_loop), the
 first run left out; the application that embeds an extractor. The two differ on this machine
 because memory that a process touches for the first time costs more than memory it reuses.
@@ -320,17 +320,23 @@ def main():
         peer_runs = {tool: [] for tool, _, _ in peers}
         peer_tris = {}
         if a.protocol == "process":
-            # Round-robin over every configuration, blobby's and the peers', so that a burst
-            # of load on this shared machine does not fall on one configuration's runs alone.
-            for _ in range(a.reps):
-                for c in configs:
+            # Rounds over every configuration, blobby's and the peers', so that a burst of load
+            # on this shared machine does not fall on one configuration's runs alone; each
+            # round in its own (seeded) order, so that no configuration always follows the
+            # same one (a run right after VTK's is slower, whatever the tool).
+            jobs = [("blobby", c) for c in configs] + [("peer", p) for p in peers]
+            for rep in range(a.reps):
+                order = list(jobs)
+                random.Random(rep).shuffle(order)
+                for kind, job in order:
                     time.sleep(PAUSE)
-                    all_runs[c].append(
-                        run_blobby(["--volume", path, "--iso", str(iso), "--method", c[0]], c[2]))
-                for tool, t, _ in peers:
-                    time.sleep(PAUSE)
-                    s, peer_tris[tool] = run_peer_process(tool, path, iso, t)
-                    peer_runs[tool].append(s)
+                    if kind == "blobby":
+                        all_runs[job].append(run_blobby(
+                            ["--volume", path, "--iso", str(iso), "--method", job[0]], job[2]))
+                    else:
+                        tool, t, _ = job
+                        s, peer_tris[tool] = run_peer_process(tool, path, iso, t)
+                        peer_runs[tool].append(s)
         else:
             # Each configuration repeats in its own process: blocks, not a round-robin.
             for c in configs:
