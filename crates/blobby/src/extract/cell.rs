@@ -837,17 +837,21 @@ impl CellPolygons {
 mod tests {
     use super::*;
 
-    /// The shared table of sign-decided triangulations holds what a thread's cache holds
-    /// under those keys, built from random values; every other configuration is 0 there.
-    #[test]
-    fn sign_table_is_the_cache() {
-        let mut seed = 11u64;
-        let mut next = move || {
+    /// Values uniform in [-1, 1) from a linear congruential generator seeded with `seed`.
+    fn uniform(mut seed: u64) -> impl FnMut() -> f32 {
+        move || {
             seed = seed
                 .wrapping_mul(6364136223846793005)
                 .wrapping_add(1442695040888963407);
             ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        };
+        }
+    }
+
+    /// The shared table of sign-decided triangulations holds what a thread's cache holds
+    /// under those keys, built from random values; every other configuration is 0 there.
+    #[test]
+    fn sign_table_is_the_cache() {
+        let mut next = uniform(11);
         for rule in [CellRule::Mc33, CellRule::Classic] {
             let mut cell = CellPolygons::default();
             let table = CellPolygons::default().sign_table(rule);
@@ -873,23 +877,14 @@ mod tests {
             // about an added centre); MC33: fewer, those without ambiguous faces and
             // without the interior test (126).
             let want = if rule == CellRule::Classic { 230 } else { 126 };
-            assert!(
-                inline >= want,
-                "{rule:?}: {inline} configurations in the table"
-            );
+            assert_eq!(inline, want, "{rule:?}: configurations in the table");
         }
     }
 
     /// Inline triangulations are the cached ones, for every key they hold, both rules.
     #[test]
     fn inline_triangulations_equal_the_cached_ones() {
-        let mut seed = 7u64;
-        let mut next = move || {
-            seed = seed
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-        };
+        let mut next = uniform(7);
         for rule in [CellRule::Mc33, CellRule::Classic] {
             let mut cell = CellPolygons::default();
             for _ in 0..20_000 {
