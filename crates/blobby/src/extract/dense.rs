@@ -467,9 +467,10 @@ fn row_bits_table(rule: CellRule, cell: &mut CellPolygons) -> &'static [u64; 256
     &tables[(rule == CellRule::Classic) as usize]
 }
 
-/// Writes the triangles of the packed inline triangulation `w` (see
-/// [`CellPolygons::flat_word`]) into `out` (exactly as many), each corner as its vertex
-/// number in `ids`; `FLIP` reverses them.
+/// Writes the first `out.len()` triangles of the packed inline triangulation `w` (see
+/// [`CellPolygons::flat_word`]) into `out`, each corner as its vertex number in `ids`;
+/// `FLIP` reverses them. Past the triangulation's count they are whatever the word's zero
+/// bits name, for the caller to overwrite.
 #[inline(always)]
 fn put_packed<const FLIP: bool>(out: &mut [[u32; 3]], w: u64, ids: &[u32; IDS]) {
     for (t, o) in out.iter_mut().enumerate() {
