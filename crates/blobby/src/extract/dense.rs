@@ -512,6 +512,22 @@ struct SlabEdges {
     zs: Vec<f32>,
 }
 
+impl SlabEdges {
+    /// Asks for huge pages for the arrays' room past their ends when they have grown since
+    /// their capacities were `advised` (then updated).
+    fn advise_grown(&mut self, advised: &mut [usize; 3]) {
+        for (v, a) in [&mut self.xs, &mut self.ys, &mut self.zs]
+            .into_iter()
+            .zip(advised)
+        {
+            if v.capacity() != *a {
+                *a = v.capacity();
+                crate::mem::advise_huge_pages(v.spare_capacity_mut());
+            }
+        }
+    }
+}
+
 /// The crossing parameter of an edge from its lower node (value `a`) to its upper node (`b`),
 /// kept [`super::cell::TIE_OFFSET`] away from both: the same arithmetic as the cell rule's.
 #[inline]
@@ -727,6 +743,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
                     // Parameters held by earlier slabs of the group, and of this slab's reported.
                     let before = e.xs.len() + e.ys.len() + e.zs.len();
                     let mut reported = 0u64;
+                    let mut advised = [0usize; 3];
                     if cancelled() {
                         return (mixed, sc, ends(&e));
                     }
@@ -757,6 +774,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
                                 // Another slab found a value that cannot be meshed.
                                 break;
                             }
+                            e.advise_grown(&mut advised);
                             for j in 0..ny {
                                 if !nodes.classify(j, k, &mut cur) {
                                     // The extraction fails; cells must not see the value.
@@ -935,6 +953,9 @@ pub(crate) fn extract_nodes<N: Nodes>(
         Vec::new()
     };
     let mut tris = vec![[0u32; 3]; triangles as usize];
+    crate::mem::advise_huge_pages(&mut positions);
+    crate::mem::advise_huge_pages(&mut normals);
+    crate::mem::advise_huge_pages(&mut tris);
     let (edge_pos, extra_pos) = positions.split_at_mut(edge_vertices as usize);
     let (edge_nrm, extra_nrm) = if with_normals {
         normals.split_at_mut(edge_vertices as usize)

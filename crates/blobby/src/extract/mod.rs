@@ -821,6 +821,8 @@ fn merge(
     let mut mesh = Mesh::new();
     mesh.positions = vec![[0.0; 3]; total_all as usize];
     mesh.triangles = vec![[0; 3]; total_tris];
+    crate::mem::advise_huge_pages(&mut mesh.positions);
+    crate::mem::advise_huge_pages(&mut mesh.triangles);
     {
         let (owned_part, orphan_part) = mesh.positions.split_at_mut(total as usize);
         let mut pos_parts = Vec::with_capacity(bricks.len());
@@ -861,6 +863,7 @@ fn merge(
         NormalMode::Faces => crate::mesh::face_normals_into(&mut mesh),
         mode => {
             let mut normals: Vec<[f32; 3]> = Vec::with_capacity(mesh.positions.len());
+            crate::mem::advise_huge_pages(normals.spare_capacity_mut());
             let per: Vec<Vec<[f32; 3]>> = bricks
                 .par_iter()
                 .map(|b| {
@@ -887,6 +890,7 @@ fn fill_zero_normals(positions: &[[f32; 3]], triangles: &[[u32; 3]], normals: &m
         return;
     }
     let mut acc = vec![Vec3::ZERO; normals.len()];
+    crate::mem::advise_huge_pages(&mut acc);
     for t in triangles {
         if t.iter().any(|&v| normals[v as usize] == [0.0; 3]) {
             let [a, b, c] = t.map(|v| Vec3::from(positions[v as usize]));

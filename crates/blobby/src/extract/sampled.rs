@@ -83,6 +83,7 @@ pub(super) fn sample_dense(
     }
     let layer_len = d[0] * d[1];
     let mut values = vec![0f32; layer_len * d[2]];
+    crate::mem::advise_huge_pages(&mut values);
     let filled = AtomicU64::new(0);
     let fill_ns = AtomicU64::new(0);
     let stopped = AtomicBool::new(false);

@@ -470,6 +470,7 @@ pub(crate) fn read_vec<T: Sample, R: Read>(
     cap: usize,
 ) -> Result<Vec<T>, ReadFail> {
     let mut out: Vec<T> = Vec::with_capacity(cap.min(count));
+    crate::mem::advise_huge_pages(out.spare_capacity_mut());
     let mut buf = vec![0u8; CHUNK.min(count.saturating_mul(T::SIZE))];
     let mut remaining = count;
     while remaining > 0 {

@@ -14,6 +14,7 @@ const FALLBACK: [f32; 3] = [0.0, 0.0, 1.0];
 pub fn face_normals_into(mesh: &mut Mesh) {
     let n = mesh.positions.len();
     let mut acc = vec![[0.0f32; 3]; n];
+    crate::mem::advise_huge_pages(&mut acc);
     for t in &mesh.triangles {
         let [a, b, c] = t.map(|i| i as usize);
         if a >= n || b >= n || c >= n {

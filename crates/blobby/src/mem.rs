@@ -1,0 +1,156 @@
+//! Memory for large outputs.
+//!
+//! A mesh of millions of triangles is written into arrays of tens or hundreds of megabytes
+//! that were just allocated. With the kernel's 4 KiB pages, faulting them in (one trap, one
+//! page cleared, per 4 KiB) costs a fifth to a third of an extraction's time. Linux backs
+//! memory with 2 MiB pages where a program asks for them (`MADV_HUGEPAGE`, when transparent
+//! huge pages are in `madvise` mode, as on most distributions): [`advise_huge_pages`] asks,
+//! for arrays not yet touched.
+//!
+//! Except in a virtual machine whose kernel reports free memory to the host (a virtio
+//! balloon with free page reporting, as Firecracker and QEMU offer): the host takes reported
+//! 2 MiB blocks back, and the first touch of a huge page made of one faults in the host, about
+//! ten times the cost of clearing it. On this project's machine (Firecracker) huge pages
+//! often came from such blocks and 4 KiB pages never seemed to (they are served from smaller
+//! free blocks first, which are not reported): with the advice, a new process's extraction was
+//! bimodal and a first run after some idle seconds slow, without it stable. So there the
+//! advice is not given ([`huge_pages_pay`]); docs/PERFORMANCE.md has the figures.
+
+/// Asks the kernel to back the 2 MiB-aligned part of `v` with huge pages when it is first
+/// touched, where they pay ([`huge_pages_pay`]; Linux only). Contents are unchanged; pages
+/// already in memory keep their size. A hint only: it cannot fail.
+#[inline]
+pub(crate) fn advise_huge_pages<T>(v: &mut [T]) {
+    #[cfg(target_os = "linux")]
+    if huge_pages_pay() {
+        madvise_huge(v);
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
+}
+
+/// The advice itself, unconditionally (arrays under 4 MiB excepted).
+#[cfg(target_os = "linux")]
+fn madvise_huge<T>(v: &mut [T]) {
+    const HUGE: usize = 2 << 20;
+    let bytes = std::mem::size_of_val(v);
+    if bytes < 2 * HUGE {
+        return;
+    }
+    let start = v.as_mut_ptr() as usize;
+    let (lo, hi) = (start.next_multiple_of(HUGE), (start + bytes) / HUGE * HUGE);
+    if hi <= lo {
+        return;
+    }
+    // SAFETY: `[lo, hi)` lies inside `v`, memory this function borrows mutably, and is
+    // aligned to 2 MiB, a multiple of every base page size. MADV_HUGEPAGE changes only
+    // which page size later faults in that range use: not the contents, the mapping or
+    // its protection. Its result is ignored (EINVAL where the kernel has no THP).
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE);
+    }
+}
+
+/// Whether huge pages are worth asking for: not where free memory is reported to a host
+/// (decided once per process).
+#[cfg(target_os = "linux")]
+fn huge_pages_pay() -> bool {
+    static PAY: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *PAY.get_or_init(|| !reports_free_pages(std::path::Path::new("/sys/bus/virtio/devices")))
+}
+
+/// Whether a virtio balloon under `devices` (the sysfs directory of virtio devices) has
+/// negotiated free page reporting: device type 5, feature bit 5
+/// (`VIRTIO_BALLOON_F_PAGE_REPORTING`; sysfs writes the features as a string of bits, bit 0
+/// first). Unreadable entries count as no.
+#[cfg(target_os = "linux")]
+fn reports_free_pages(devices: &std::path::Path) -> bool {
+    const BALLOON: &str = "0x0005";
+    const PAGE_REPORTING: usize = 5;
+    let Ok(entries) = std::fs::read_dir(devices) else {
+        return false;
+    };
+    entries.flatten().any(|e| {
+        let read = |name: &str| std::fs::read_to_string(e.path().join(name)).unwrap_or_default();
+        read("device").trim() == BALLOON
+            && read("features").as_bytes().get(PAGE_REPORTING) == Some(&b'1')
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::advise_huge_pages;
+
+    /// Small, empty and unaligned slices are left alone; contents never change, with the
+    /// advice given or not.
+    #[test]
+    fn advice_keeps_contents() {
+        fn advise<T>(v: &mut [T]) {
+            advise_huge_pages(v);
+            #[cfg(target_os = "linux")]
+            super::madvise_huge(v);
+        }
+        advise::<u8>(&mut []);
+        let mut small = vec![7u32; 1000];
+        advise(&mut small);
+        assert!(small.iter().all(|&x| x == 7));
+        let mut big: Vec<u32> = (0..3_000_000).collect();
+        advise(&mut big[1..]);
+        assert!(big.iter().enumerate().all(|(i, &x)| x == i as u32));
+    }
+
+    /// Where the kernel gives huge pages on request, an advised array gets them.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn advised_array_gets_huge_pages() {
+        let mode = std::fs::read_to_string("/sys/kernel/mm/transparent_hugepage/enabled")
+            .unwrap_or_default();
+        if !mode.contains("[madvise]") {
+            return; // "always" gives them unasked, "never" not at all
+        }
+        let huge_kib = || -> u64 {
+            let smaps = std::fs::read_to_string("/proc/self/smaps_rollup").unwrap_or_default();
+            smaps
+                .lines()
+                .find_map(|l| l.strip_prefix("AnonHugePages:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+                .unwrap_or(0)
+        };
+        let mut v = vec![0u8; 64 << 20];
+        super::madvise_huge(&mut v);
+        for x in v.iter_mut().step_by(4096) {
+            *x = 1;
+        }
+        let held = huge_kib();
+        assert_eq!(v.iter().step_by(4096).filter(|&&x| x == 1).count(), 16384);
+        // The array alone holds 31 huge pages when the advice is taken (not all of them
+        // when the kernel has few free at the moment).
+        assert!(held >= 16 << 10, "AnonHugePages {held} kB");
+    }
+
+    /// A balloon with page reporting is recognised by its type and feature bit, in a sysfs
+    /// tree written here; other devices, other bits and missing files are not.
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn page_reporting_balloon_is_recognised() {
+        use super::reports_free_pages;
+        let root = std::env::temp_dir().join(format!("blobby-virtio-{}", std::process::id()));
+        let dev = |name: &str, device: &str, features: &str| {
+            let d = root.join(name);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join("device"), format!("{device}\n")).unwrap();
+            std::fs::write(d.join("features"), format!("{features}\n")).unwrap();
+        };
+        assert!(!reports_free_pages(&root), "no directory");
+        // A block device with bit 5 set, a balloon without it.
+        dev("virtio0", "0x0002", "0010011001");
+        dev("virtio1", "0x0005", "0110001000");
+        assert!(!reports_free_pages(&root));
+        std::fs::create_dir_all(root.join("virtio2")).unwrap(); // no files
+        assert!(!reports_free_pages(&root));
+        dev("virtio3", "0x0005", "0110010100");
+        assert!(reports_free_pages(&root));
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}
