@@ -314,7 +314,9 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
         if j < p || k < p || j - p >= ny || k - p >= nz {
             return true;
         }
-        let row = &self.data[((j - p) + ny * (k - p)) * nx..][..nx];
+        let at = ((j - p) + ny * (k - p)) * nx;
+        let row = &self.data[at..][..nx];
+        super::dense::prefetch_row_ahead(self.data, at, nx);
         let t = self.threshold;
         match (self.ints, self.rescale.is_some(), self.above, T::lanes(row)) {
             (Some((lo, hi)), _, _, Lanes::I16(r)) => {
