@@ -1,15 +1,21 @@
 //! Extracts one iso level of a volume again and again and prints the median seconds: a
 //! harness for profilers (`perf record`) and quick A/B timings of the row passes.
 //!
-//! `cargo run --release -p blobby --example extract_loop -- VOLUME ISO [mc33|mc] [THREADS] [REPS]`
+//! `cargo run --release -p blobby --example extract_loop -- VOLUME ISO [mc33|mc] [THREADS] [REPS] [reuse]`
+//!
+//! With `reuse`, every extraction after the first writes into the mesh of the one before
+//! (`extract_volume_into`), as an application extracting again and again would.
 
-use blobby::extract::{ExtractOptions, Method, NormalMode, VolumeOptions, extract_volume_stats};
+use blobby::extract::{
+    ExtractOptions, Method, NormalMode, VolumeOptions, extract_volume_into, extract_volume_stats,
+};
+use blobby::mesh::Mesh;
 use std::time::Instant;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     if args.len() < 2 {
-        eprintln!("usage: extract_loop VOLUME ISO [mc33|mc] [THREADS] [REPS]");
+        eprintln!("usage: extract_loop VOLUME ISO [mc33|mc] [THREADS] [REPS] [reuse]");
         std::process::exit(2);
     }
     let iso: f64 = args[1].parse().expect("an iso level");
@@ -24,6 +30,7 @@ fn main() {
         .get(4)
         .map_or(20, |r| r.parse().expect("a count"))
         .max(1);
+    let reuse = args.get(5).is_some_and(|a| a == "reuse");
     let file = blobby::io::read_volume(std::path::Path::new(&args[0]), &Default::default())
         .unwrap_or_else(|e| {
             eprintln!("error: {e}");
@@ -45,15 +52,24 @@ fn main() {
     let mut tris = 0;
     let mut stages = (0.0, 0.0);
     let mut first_stages = (0.0, 0.0);
+    let mut kept = Mesh::new();
     for rep in 0..reps {
         let t = Instant::now();
-        let (mesh, stats) = pool
-            .install(|| extract_volume_stats(&file.volume, iso, &opts))
-            .unwrap_or_else(|e| {
-                eprintln!("error: {e}");
-                std::process::exit(2)
-            });
+        let run = if reuse {
+            pool.install(|| extract_volume_into(&file.volume, iso, &opts, &mut kept))
+        } else {
+            pool.install(|| extract_volume_stats(&file.volume, iso, &opts))
+                .map(|(m, s)| {
+                    kept = m;
+                    s
+                })
+        };
+        let stats = run.unwrap_or_else(|e| {
+            eprintln!("error: {e}");
+            std::process::exit(2)
+        });
         times.push(t.elapsed().as_secs_f64());
+        let mesh = &kept;
         tris = mesh.triangles.len();
         stages = (stats.sample_seconds, stats.polygonize_seconds);
         if rep == 0 {

@@ -16,6 +16,118 @@
 //! bimodal and a first run after some idle seconds slow, without it stable. So there the
 //! advice is not given ([`huge_pages_pay`]); docs/PERFORMANCE.md has the figures.
 
+use std::mem::MaybeUninit;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// Makes `vec` the concatenation of parts of `sizes` elements, which `write` fills in place
+/// (in any order, in parallel) through the [`Part`]s it is given, without the vector being
+/// zeroed first: its memory is taken as the allocator gives it (where a `vec![0; n]` would
+/// clear memory used before, in one thread) and its capacity kept (extracting again into the
+/// same mesh). Huge pages are asked for first ([`advise_huge_pages`]). Every element a part
+/// leaves unwritten is `T::default()` (a cancelled extraction); `vec`'s old contents are
+/// dropped. Returns what `write` returns.
+pub(crate) fn fill_in_parts<T: Copy + Default, R>(
+    vec: &mut Vec<T>,
+    sizes: &[usize],
+    write: impl FnOnce(Vec<Part<'_, T>>) -> R,
+) -> R {
+    let len: usize = sizes.iter().sum();
+    vec.clear();
+    vec.reserve_exact(len);
+    advise_huge_pages(&mut vec.spare_capacity_mut()[..len]);
+    let written: Vec<AtomicUsize> = sizes.iter().map(|_| AtomicUsize::new(0)).collect();
+    let out = {
+        let mut rest = &mut vec.spare_capacity_mut()[..len];
+        let mut parts = Vec::with_capacity(sizes.len());
+        for (&n, done) in sizes.iter().zip(&written) {
+            let (slots, after) = std::mem::take(&mut rest).split_at_mut(n);
+            rest = after;
+            parts.push(Part {
+                slots,
+                init: 0,
+                done,
+            });
+        }
+        // (The parts borrow `vec` only for this call: `R` cannot hold them.)
+        write(parts)
+    };
+    let slots = &mut vec.spare_capacity_mut()[..len];
+    let mut at = 0;
+    for (&n, done) in sizes.iter().zip(&written) {
+        // A part records its written prefix when dropped; one leaked counts as none.
+        let init = done.load(Ordering::Acquire).min(n);
+        for s in &mut slots[at + init..at + n] {
+            s.write(T::default());
+        }
+        at += n;
+    }
+    // SAFETY: the capacity is at least `len` (reserved above) and every element below `len`
+    // is initialised: each part's slots `[0, init)` were written by `Part::set`, which only
+    // writes a slot at most its count of written slots and so keeps `[0, init)` written,
+    // and the remaining `[init, n)` were just written with `T::default()`. The parts are gone:
+    // they borrowed `vec` for the call to `write` only.
+    #[allow(unsafe_code)]
+    unsafe {
+        vec.set_len(len);
+    }
+    out
+}
+
+/// One part of a vector being filled by [`fill_in_parts`]: slots written in order, each
+/// again as often as wanted (a slot may be written ahead of time and overwritten).
+pub(crate) struct Part<'a, T> {
+    slots: &'a mut [MaybeUninit<T>],
+    /// Slots `[0, init)` are written.
+    init: usize,
+    /// Where `init` is left when the part is dropped.
+    done: &'a AtomicUsize,
+}
+
+impl<T: Copy> Part<'_, T> {
+    /// The part's number of slots.
+    #[inline]
+    pub(crate) fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Writes slot `i`. Panics unless `i < len()` and every slot before `i` is written.
+    #[inline]
+    pub(crate) fn set(&mut self, i: usize, v: T) {
+        assert!(i <= self.init, "slot {i} written before slot {}", self.init);
+        self.slots[i].write(v);
+        if i == self.init {
+            self.init += 1;
+        }
+    }
+
+    /// Writes slots `at..at + n` with `value(0)`, ..., `value(n - 1)` (one check for all).
+    /// Panics unless every slot before `at` is written and `at + n <= len()`.
+    #[inline]
+    pub(crate) fn set_run(&mut self, at: usize, n: usize, mut value: impl FnMut(usize) -> T) {
+        assert!(
+            at <= self.init,
+            "slot {at} written before slot {}",
+            self.init
+        );
+        for (q, s) in self.slots[at..at + n].iter_mut().enumerate() {
+            s.write(value(q));
+        }
+        self.init = self.init.max(at + n);
+    }
+
+    /// The number of slots written: all of `[0, written())`.
+    #[inline]
+    pub(crate) fn written(&self) -> usize {
+        self.init
+    }
+}
+
+impl<T> Drop for Part<'_, T> {
+    fn drop(&mut self) {
+        self.done.store(self.init, Ordering::Release);
+    }
+}
+
 /// Asks the kernel to back the 2 MiB-aligned part of `v` with huge pages when it is first
 /// touched, where they pay ([`huge_pages_pay`]; Linux only). Contents are unchanged; pages
 /// already in memory keep their size. A hint only: it cannot fail.
@@ -80,7 +192,58 @@ fn reports_free_pages(devices: &std::path::Path) -> bool {
 
 #[cfg(test)]
 mod tests {
-    use super::advise_huge_pages;
+    use super::{advise_huge_pages, fill_in_parts};
+    use rayon::prelude::*;
+
+    /// Parts written in parallel, in runs and slot by slot, land in order; slots a part
+    /// leaves unwritten are the default; the vector's old contents go and its memory is used
+    /// again when large enough.
+    #[test]
+    fn parts_fill_the_vector() {
+        let mut v: Vec<u64> = vec![9; 100];
+        let before = v.as_ptr();
+        let sizes = [3, 0, 5, 2, 4];
+        let r = fill_in_parts(&mut v, &sizes, |parts| {
+            parts
+                .into_par_iter()
+                .enumerate()
+                .map(|(p, mut part)| {
+                    let n = part.len();
+                    match p {
+                        // Half written: the rest stays default.
+                        3 => part.set(0, 30),
+                        // A run, then one slot written again.
+                        4 => {
+                            part.set_run(0, 4, |q| 40 + q as u64);
+                            part.set(2, 49);
+                        }
+                        _ => (0..n).for_each(|q| part.set(q, 10 * p as u64 + q as u64)),
+                    }
+                    part.written()
+                })
+                .sum::<usize>()
+        });
+        assert_eq!(r, 3 + 5 + 1 + 4);
+        assert_eq!(v, [0, 1, 2, 20, 21, 22, 23, 24, 30, 0, 40, 41, 49, 43]);
+        assert_eq!(v.as_ptr(), before);
+        // Nothing at all, and a leaked part.
+        fill_in_parts(&mut v, &[], |_| ());
+        assert!(v.is_empty());
+        fill_in_parts(&mut v, &[2, 1], |mut parts| {
+            parts[0].set(0, 5);
+            parts[1].set(0, 6);
+            std::mem::forget(parts.remove(0));
+        });
+        assert_eq!(v, [0, 0, 6]);
+    }
+
+    /// A slot cannot be written before the slots ahead of it.
+    #[test]
+    #[should_panic(expected = "slot 2 written before slot 0")]
+    fn parts_are_written_in_order() {
+        let mut v: Vec<u32> = Vec::new();
+        fill_in_parts(&mut v, &[4], |mut parts| parts[0].set(2, 1));
+    }
 
     /// Small, empty and unaligned slices are left alone; contents never change, with the
     /// advice given or not.

@@ -22,12 +22,13 @@
 use super::cell::{CellPolygons, CellRule, centre};
 use super::{ExtractError, ExtractOptions, ExtractStats, Method, NormalMode};
 use crate::grid::{EDGES, Grid3, GridError, human_bytes};
+use crate::mem::Part;
 use crate::mesh::Mesh;
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 use std::cell::RefCell;
-use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 /// Node layers per slab, the unit of parallel work.
@@ -492,17 +493,24 @@ fn row_bits_table(rule: CellRule, cell: &mut CellPolygons) -> &'static [u64; 256
     &tables[(rule == CellRule::Classic) as usize]
 }
 
-/// Writes the first `out.len()` triangles of the packed inline triangulation `w` (see
-/// [`CellPolygons::flat_word`]) into `out`, each corner as its vertex number in `ids`;
+/// Writes the first `n` triangles of the packed inline triangulation `w` (see
+/// [`CellPolygons::flat_word`]) into `out` from slot `at` on, each corner as its vertex
+/// number in `ids`;
 /// `FLIP` reverses them. Past the triangulation's count they are whatever the word's zero
 /// bits name, for the caller to overwrite.
 #[inline(always)]
-fn put_packed<const FLIP: bool>(out: &mut [[u32; 3]], w: u64, ids: &[u32; IDS]) {
-    for (t, o) in out.iter_mut().enumerate() {
+fn put_packed<const FLIP: bool>(
+    out: &mut Part<'_, [u32; 3]>,
+    at: usize,
+    n: usize,
+    w: u64,
+    ids: &[u32; IDS],
+) {
+    out.set_run(at, n, |t| {
         let c = w >> (4 + 12 * t);
         let g = [c, c >> 4, c >> 8].map(|x| ids[(x & 15) as usize]);
-        *o = if FLIP { [g[0], g[2], g[1]] } else { g };
-    }
+        if FLIP { [g[0], g[2], g[1]] } else { g }
+    });
 }
 
 /// Where the nodes lie: world position `origin + axes * (i, j, k)`.
@@ -511,14 +519,35 @@ pub(crate) struct Frame {
     pub(crate) origin: DVec3,
     /// Columns: the world step of one node along each index axis.
     pub(crate) axes: DMat3,
+    /// Whether `axes` is diagonal (the usual case).
+    aligned: bool,
+    /// The diagonal of `axes`.
+    scale: DVec3,
 }
 
 impl Frame {
     /// The frame of an axis-aligned grid.
     pub(crate) fn of_grid(grid: &Grid3) -> Frame {
+        Frame::new(
+            grid.origin.as_dvec3(),
+            DMat3::from_diagonal(grid.spacing.as_dvec3()),
+        )
+    }
+
+    /// The frame placing node `(i, j, k)` at `origin + axes * (i, j, k)`.
+    pub(crate) fn new(origin: DVec3, axes: DMat3) -> Frame {
+        let m = axes;
+        let aligned = m.x_axis.y == 0.0
+            && m.x_axis.z == 0.0
+            && m.y_axis.x == 0.0
+            && m.y_axis.z == 0.0
+            && m.z_axis.x == 0.0
+            && m.z_axis.y == 0.0;
         Frame {
-            origin: grid.origin.as_dvec3(),
-            axes: DMat3::from_diagonal(grid.spacing.as_dvec3()),
+            origin,
+            axes,
+            aligned,
+            scale: DVec3::new(m.x_axis.x, m.y_axis.y, m.z_axis.z),
         }
     }
 
@@ -678,6 +707,19 @@ pub(crate) fn extract_nodes<N: Nodes>(
     frame: &Frame,
     opts: &ExtractOptions,
 ) -> Result<(Mesh, ExtractStats), DenseError> {
+    let mut mesh = Mesh::new();
+    let stats = extract_nodes_into(nodes, frame, opts, &mut mesh)?;
+    Ok((mesh, stats))
+}
+
+/// [`extract_nodes`] into `mesh`, whose arrays are replaced (their memory used again where
+/// large enough); after an error its contents are unspecified.
+pub(crate) fn extract_nodes_into<N: Nodes>(
+    nodes: &N,
+    frame: &Frame,
+    opts: &ExtractOptions,
+    mesh: &mut Mesh,
+) -> Result<ExtractStats, DenseError> {
     let dims = nodes.dims();
     let [nx, ny, nz] = dims;
     let flip = frame.axes.determinant() < 0.0;
@@ -970,123 +1012,112 @@ pub(crate) fn extract_nodes<N: Nodes>(
         acc += c;
     }
 
-    // Pass 2: generate, each slab into its own part of the output.
-    let mut positions = vec![[0f32; 3]; vertices as usize];
-    let mut normals = if with_normals {
-        vec![[0f32; 3]; vertices as usize]
+    // Pass 2: generate, each slab into its own parts of the mesh's arrays (written in place,
+    // their capacity kept, not cleared first). Positions: every slab's edge vertices, then
+    // every slab's added vertices; normals (when wanted) the same, those of the added
+    // vertices left zero here.
+    let per_slab = |f: fn(&SlabCount) -> u64| slab_counts.iter().map(move |c| f(c) as usize);
+    let pos_sizes: Vec<usize> = per_slab(|c| c.rows_vertices)
+        .chain(per_slab(|c| c.extra))
+        .collect();
+    let nrm_sizes: Vec<usize> = if with_normals {
+        pos_sizes.clone()
     } else {
-        Vec::new()
+        vec![0; 2 * nslabs]
     };
-    let mut tris = vec![[0u32; 3]; triangles as usize];
-    crate::mem::advise_huge_pages(&mut positions);
-    crate::mem::advise_huge_pages(&mut normals);
-    crate::mem::advise_huge_pages(&mut tris);
-    let (edge_pos, extra_pos) = positions.split_at_mut(edge_vertices as usize);
-    let (edge_nrm, extra_nrm) = if with_normals {
-        normals.split_at_mut(edge_vertices as usize)
-    } else {
-        (&mut [][..], &mut [][..])
-    };
-    let mut parts = Vec::with_capacity(nslabs);
-    {
-        let (mut ep, mut xp, mut en, mut xn, mut tr) =
-            (edge_pos, extra_pos, edge_nrm, extra_nrm, &mut tris[..]);
-        let mut xbase = edge_vertices as u32;
-        for sc in &slab_counts {
-            let (a, rest) = ep.split_at_mut(sc.rows_vertices as usize);
-            ep = rest;
-            let (b, rest) = xp.split_at_mut(sc.extra as usize);
-            xp = rest;
-            let nv = if with_normals {
-                sc.rows_vertices as usize
-            } else {
-                0
-            };
-            let (c, rest) = en.split_at_mut(nv);
-            en = rest;
-            let nx_ = if with_normals { sc.extra as usize } else { 0 };
-            let (d, rest) = xn.split_at_mut(nx_);
-            xn = rest;
-            let (t, rest) = tr.split_at_mut(sc.tris as usize);
-            tr = rest;
-            parts.push((a, b, c, d, t, xbase));
-            xbase += sc.extra as u32;
-        }
-    }
-    let mut vparts = Vec::with_capacity(nslabs);
-    let mut cparts = Vec::with_capacity(nslabs);
-    for (epos, xpos, enrm, _xnrm, tri, xbase) in parts {
-        vparts.push((epos, enrm));
-        cparts.push((xpos, tri, xbase));
-    }
-    // Vertices first: the crossing parameters are freed before the triangles are written.
-    let crossings: u64 = vparts
-        .into_par_iter()
-        .zip(&slab_edges)
-        .enumerate()
-        .map(|(s, ((epos, enrm), &(g, start, end)))| {
-            let e = &groups[g];
-            let ts = [
-                &e.xs[start[0]..end[0]],
-                &e.ys[start[1]..end[1]],
-                &e.zs[start[2]..end[2]],
-            ];
-            if cancelled() {
-                return 0;
-            }
-            let t0 = Instant::now();
-            let k0 = s * SLAB;
-            let k1 = (k0 + SLAB).min(nz);
-            let first_vertex = bases[k0 * ny];
-            let boundary = slab_vertices(
-                &ctx,
-                frame,
-                &normal_map,
-                k0..k1,
-                edge_vertices as u32,
-                epos,
-                enrm,
-                with_normals,
-                first_vertex,
-                &bases,
-                ts,
-            );
-            poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            boundary
+    let tri_sizes: Vec<usize> = per_slab(|c| c.tris).collect();
+    let xbases: Vec<u32> = per_slab(|c| c.extra)
+        .scan(edge_vertices as u32, |x, n| {
+            let b = *x;
+            *x += n as u32;
+            Some(b)
         })
-        .sum();
+        .collect();
+    // Each slab holds its group's crossing parameters; the last one done frees them, so
+    // that they are gone before most of the triangles are written.
+    let groups: Vec<Arc<SlabEdges>> = groups.into_iter().map(Arc::new).collect();
+    let slab_ts: Vec<(Arc<SlabEdges>, [usize; 3], [usize; 3])> = slab_edges
+        .iter()
+        .map(|&(g, start, end)| (Arc::clone(&groups[g]), start, end))
+        .collect();
     drop(groups);
-    cparts
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(s, (xpos, tri, xbase))| {
-            if cancelled() {
-                return;
-            }
-            let t0 = Instant::now();
-            let k0 = s * SLAB;
-            let k1 = (k0 + SLAB).min(nz);
-            if flip {
-                slab_cells::<true, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
-            } else {
-                slab_cells::<false, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
-            }
-            poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-            let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-            if let Some(p) = &opts.progress {
-                p(d, 2 * nslabs as u64);
-            }
-        });
+    let mut normals = std::mem::take(&mut mesh.normals);
+    let crossings = crate::mem::fill_in_parts(&mut mesh.positions, &pos_sizes, |mut epos| {
+        let xpos = epos.split_off(nslabs);
+        crate::mem::fill_in_parts(&mut normals, &nrm_sizes, |mut enrm| {
+            // (The added vertices' normals, left unwritten: zero.)
+            let _xnrm = enrm.split_off(nslabs);
+            crate::mem::fill_in_parts(&mut mesh.triangles, &tri_sizes, |tri| {
+                // Vertices first.
+                let crossings: u64 = epos
+                    .into_par_iter()
+                    .zip(enrm)
+                    .zip(slab_ts)
+                    .enumerate()
+                    .map(|(s, ((mut epos, mut enrm), (e, start, end)))| {
+                        if cancelled() {
+                            return 0;
+                        }
+                        let ts = [
+                            &e.xs[start[0]..end[0]],
+                            &e.ys[start[1]..end[1]],
+                            &e.zs[start[2]..end[2]],
+                        ];
+                        let t0 = Instant::now();
+                        let k0 = s * SLAB;
+                        let k1 = (k0 + SLAB).min(nz);
+                        let first_vertex = bases[k0 * ny];
+                        let boundary = slab_vertices(
+                            &ctx,
+                            frame,
+                            &normal_map,
+                            k0..k1,
+                            edge_vertices as u32,
+                            &mut epos,
+                            &mut enrm,
+                            first_vertex,
+                            &bases,
+                            ts,
+                        );
+                        debug_assert_eq!(epos.written(), epos.len());
+                        poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                        boundary
+                    })
+                    .sum();
+                xpos.into_par_iter()
+                    .zip(tri)
+                    .zip(&xbases)
+                    .enumerate()
+                    .for_each(|(s, ((mut xpos, mut tri), &xbase))| {
+                        if cancelled() {
+                            return;
+                        }
+                        let t0 = Instant::now();
+                        let k0 = s * SLAB;
+                        let k1 = (k0 + SLAB).min(nz);
+                        let (tri, xpos) = (&mut tri, &mut xpos);
+                        if flip {
+                            slab_cells::<true, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
+                        } else {
+                            slab_cells::<false, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
+                        }
+                        poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        if let Some(p) = &opts.progress {
+                            p(d, 2 * nslabs as u64);
+                        }
+                    });
+                crossings
+            })
+        })
+    });
     if cancelled() {
         return Err(ExtractError::Cancelled.into());
     }
-    let mut mesh = Mesh::new();
-    mesh.positions = positions;
-    mesh.triangles = tris;
     let t_normals = Instant::now();
     match opts.normals {
-        NormalMode::None => {}
-        NormalMode::Faces => crate::mesh::face_normals_into(&mut mesh),
+        NormalMode::None => mesh.normals = normals,
+        NormalMode::Faces => crate::mesh::face_normals_into(mesh),
         _ => {
             super::fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
             mesh.normals = normals;
@@ -1104,7 +1135,7 @@ pub(crate) fn extract_nodes<N: Nodes>(
         row_passes: true,
         boundary_crossings: crossings,
     };
-    Ok((mesh, stats))
+    Ok(stats)
 }
 
 /// Writes the vertices of the crossed edges starting on the node rows of layers `layers`;
@@ -1116,9 +1147,8 @@ fn slab_vertices<N: Nodes>(
     normal_map: &DMat3,
     layers: std::ops::Range<usize>,
     edge_vertices: u32,
-    pos: &mut [[f32; 3]],
-    nrm: &mut [[f32; 3]],
-    with_normals: bool,
+    pos: &mut Part<'_, [f32; 3]>,
+    nrm: &mut Part<'_, [f32; 3]>,
     first_vertex: u32,
     bases: &[u32],
     ts: [&[f32]; 3],
@@ -1159,16 +1189,11 @@ fn slab_vertices<N: Nodes>(
                     ts: &ts[axis][taken[axis]..],
                     on_face_row,
                 };
-                let nrm = if with_normals {
-                    &mut nrm[at..]
-                } else {
-                    &mut [][..]
-                };
-                let (out, nm) = (&mut pos[at..], normal_map);
+                let nm = normal_map;
                 let (n, on_faces) = match axis {
-                    0 => row_vertices::<0, N>(ctx, frame, nm, &row, mask, out, nrm),
-                    1 => row_vertices::<1, N>(ctx, frame, nm, &row, mask, out, nrm),
-                    _ => row_vertices::<2, N>(ctx, frame, nm, &row, mask, out, nrm),
+                    0 => row_vertices::<0, N>(ctx, frame, nm, &row, mask, pos, nrm, at),
+                    1 => row_vertices::<1, N>(ctx, frame, nm, &row, mask, pos, nrm, at),
+                    _ => row_vertices::<2, N>(ctx, frame, nm, &row, mask, pos, nrm, at),
                 };
                 taken[axis] += n;
                 at += n;
@@ -1191,73 +1216,106 @@ struct EdgeRow<'a> {
 }
 
 /// Writes the vertices of the edges along axis `A` of `row` whose word `w` is `mask(w)`
-/// from `pos[0]` (and `nrm[0]` when not empty) on; returns how many, and how many of them
-/// lie on the grid's outer faces.
+/// into `pos` (and `nrm` when not empty) from slot `at` on; returns how many, and how many
+/// of them lie on the grid's outer faces.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn row_vertices<const A: usize, N: Nodes>(
     ctx: &Ctx<'_, N>,
     frame: &Frame,
     normal_map: &DMat3,
     row: &EdgeRow<'_>,
     mask: impl Fn(usize) -> u64,
-    pos: &mut [[f32; 3]],
-    nrm: &mut [[f32; 3]],
+    pos: &mut Part<'_, [f32; 3]>,
+    nrm: &mut Part<'_, [f32; 3]>,
+    at: usize,
 ) -> (usize, u64) {
     let nx = ctx.dims[0];
     let (j, k) = (row.j, row.k);
-    let (o, m) = (frame.origin, frame.axes);
-    // An axis-aligned frame (the usual case) needs one product per coordinate: the same
-    // numbers as the full transform, whose other terms are zero.
-    let aligned = m.x_axis.y == 0.0
-        && m.x_axis.z == 0.0
-        && m.y_axis.x == 0.0
-        && m.y_axis.z == 0.0
-        && m.z_axis.x == 0.0
-        && m.z_axis.y == 0.0;
-    let s = DVec3::new(m.x_axis.x, m.y_axis.y, m.z_axis.z);
+    let o = frame.origin;
+    let s = frame.scale;
     let yj = (o.y + s.y * j as f64) as f32;
     let zk = (o.z + s.z * k as f64) as f32;
     let mut n = 0;
     let mut on_faces = 0u64;
     for w in 0..ctx.words {
-        let mut bits = mask(w);
-        while bits != 0 {
-            let i = w * 64 + bits.trailing_zeros() as usize;
-            bits &= bits - 1;
-            let t = row.ts[n];
-            pos[n] = if aligned {
-                let td = t as f64;
+        let bits = mask(w);
+        if bits == 0 {
+            continue;
+        }
+        let c = bits.count_ones() as usize;
+        let ts = &row.ts[n..n + c];
+        let first = w * 64;
+        // Each crossed edge's node `i`, in order.
+        let nodes = BitNodes { bits, first };
+        if frame.aligned {
+            // One product per coordinate: the same numbers as the full transform, whose
+            // other terms are zero.
+            let mut nodes = nodes;
+            pos.set_run(at + n, c, |q| {
+                let (td, id) = (ts[q] as f64, nodes.next().unwrap_or(0) as f64);
                 match A {
-                    0 => [(o.x + s.x * (i as f64 + td)) as f32, yj, zk],
+                    0 => [(o.x + s.x * (id + td)) as f32, yj, zk],
                     1 => [
-                        (o.x + s.x * i as f64) as f32,
+                        (o.x + s.x * id) as f32,
                         (o.y + s.y * (j as f64 + td)) as f32,
                         zk,
                     ],
                     _ => [
-                        (o.x + s.x * i as f64) as f32,
+                        (o.x + s.x * id) as f32,
                         yj,
                         (o.z + s.z * (k as f64 + td)) as f32,
                     ],
                 }
-            } else {
+            });
+        } else {
+            for (q, (&t, i)) in (at + n..).zip(ts.iter().zip(nodes)) {
                 let mut p = DVec3::new(i as f64, j as f64, k as f64);
                 p[A] += t as f64;
-                frame.world(p)
-            };
-            if !nrm.is_empty() {
+                pos.set(q, frame.world(p));
+            }
+        }
+        if nrm.len() > 0 {
+            for (q, (&t, i)) in (at + n..).zip(ts.iter().zip(nodes)) {
                 let lo = [i, j, k];
                 let mut hi = lo;
                 hi[A] += 1;
-                nrm[n] = grid_normal(ctx, normal_map, lo, hi, t).to_array();
+                nrm.set(q, grid_normal(ctx, normal_map, lo, hi, t).to_array());
             }
-            if row.on_face_row || (A != 0 && (i == 0 || i + 1 == nx)) {
-                on_faces += 1;
-            }
-            n += 1;
         }
+        on_faces += if row.on_face_row {
+            c as u64
+        } else if A != 0 {
+            // Edges across x at the row's two ends.
+            let at =
+                |i: usize| (i.wrapping_sub(first) < 64 && (bits >> (i - first)) & 1 == 1) as u64;
+            at(0) + if nx > 1 { at(nx - 1) } else { 0 }
+        } else {
+            0
+        };
+        n += c;
     }
     (n, on_faces)
+}
+
+/// The set bits of one word of a row as node numbers (`first` plus the bit), in order.
+#[derive(Clone, Copy)]
+struct BitNodes {
+    bits: u64,
+    first: usize,
+}
+
+impl Iterator for BitNodes {
+    type Item = usize;
+    #[inline]
+    fn next(&mut self) -> Option<usize> {
+        if self.bits == 0 {
+            return None;
+        }
+        let i = self.first + self.bits.trailing_zeros() as usize;
+        self.bits &= self.bits - 1;
+        Some(i)
+    }
 }
 
 /// Central differences at nodes `lo` and `hi`, interpolated at `t` and taken to world
@@ -1285,14 +1343,19 @@ fn grid_normal<N: Nodes>(
     (*normal_map * g.as_dvec3()).as_vec3().normalize_or_zero()
 }
 
-/// Writes the cell triangles `tris` into `out` (as many as both hold), each corner as its
+/// Writes the cell triangles `tris` into `out` from slot `at` on, each corner as its
 /// vertex number in `ids`; `FLIP` reverses them.
 #[inline(always)]
-fn put_tris<const FLIP: bool>(out: &mut [[u32; 3]], tris: &[[u8; 3]], ids: &[u32; IDS]) {
-    for (o, t) in out.iter_mut().zip(tris) {
-        let g = t.map(|x| ids[x as usize % IDS]);
-        *o = if FLIP { [g[0], g[2], g[1]] } else { g };
-    }
+fn put_tris<const FLIP: bool>(
+    out: &mut Part<'_, [u32; 3]>,
+    at: usize,
+    tris: &[[u8; 3]],
+    ids: &[u32; IDS],
+) {
+    out.set_run(at, tris.len(), |q| {
+        let g = tris[q].map(|x| ids[x as usize % IDS]);
+        if FLIP { [g[0], g[2], g[1]] } else { g }
+    });
 }
 
 /// Writes the triangles (and added vertices) of the crossed cells of cell layers in
@@ -1303,8 +1366,8 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
     frame: &Frame,
     layers: std::ops::Range<usize>,
     bases: &[u32],
-    tri: &mut [[u32; 3]],
-    xpos: &mut [[f32; 3]],
+    tri: &mut Part<'_, [u32; 3]>,
+    xpos: &mut Part<'_, [f32; 3]>,
     xbase: u32,
 ) {
     let [nx, ny, nz] = ctx.dims;
@@ -1406,9 +1469,9 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                             if len <= 4 && nt + 4 <= tri.len() {
                                 // Four triangles whatever the count, without a branch on it:
                                 // those past the count are overwritten by the next cells.
-                                put_packed::<FLIP>(&mut tri[nt..nt + 4], packed, &ids);
+                                put_packed::<FLIP>(tri, nt, 4, packed, &ids);
                             } else {
-                                put_packed::<FLIP>(&mut tri[nt..nt + len], packed, &ids);
+                                put_packed::<FLIP>(tri, nt, len, packed, &ids);
                             }
                             nt += len;
                             continue;
@@ -1425,7 +1488,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                                     for (q, &mask) in c.extra.iter().enumerate() {
                                         ids[(12 + q) % IDS] = xbase + nx_ as u32;
                                         let p = centre(&v, mask);
-                                        xpos[nx_] = frame.world(origin + p.as_dvec3());
+                                        xpos.set(nx_, frame.world(origin + p.as_dvec3()));
                                         nx_ += 1;
                                     }
                                 }
@@ -1436,13 +1499,13 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                                 cell.build(&v, rule);
                                 for (q, p) in cell.extra.iter().enumerate() {
                                     ids[(12 + q) % IDS] = xbase + nx_ as u32;
-                                    xpos[nx_] = frame.world(origin + p.as_dvec3());
+                                    xpos.set(nx_, frame.world(origin + p.as_dvec3()));
                                     nx_ += 1;
                                 }
                                 &cell.tris[..]
                             }
                         };
-                        put_tris::<FLIP>(&mut tri[nt..nt + tris.len()], tris, &ids);
+                        put_tris::<FLIP>(tri, nt, tris, &ids);
                         nt += tris.len();
                     }
                     for (b, m) in before.iter_mut().zip(masks) {
@@ -1453,8 +1516,8 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
         }
         (nt, nx_)
     });
-    debug_assert_eq!(nt, tri.len());
-    debug_assert_eq!(nx_, xpos.len());
+    debug_assert_eq!((nt, tri.written()), (tri.len(), tri.len()));
+    debug_assert_eq!((nx_, xpos.written()), (xpos.len(), xpos.len()));
 }
 
 #[cfg(test)]

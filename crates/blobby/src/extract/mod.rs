@@ -21,7 +21,9 @@ mod dense;
 mod sampled;
 mod volume;
 
-pub use volume::{Inside, VolumeOptions, extract_volume, extract_volume_stats};
+pub use volume::{
+    Inside, VolumeOptions, extract_volume, extract_volume_into, extract_volume_stats,
+};
 
 use crate::field::Field;
 use crate::grid::{CORNERS, EDGE_AXIS, EDGES, Grid3, GridError, Resolution, human_bytes};

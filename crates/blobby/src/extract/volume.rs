@@ -44,6 +44,23 @@ pub fn extract_volume_stats(
     iso: f64,
     opts: &VolumeOptions,
 ) -> Result<(Mesh, ExtractStats), ExtractError> {
+    let mut mesh = Mesh::new();
+    let stats = extract_volume_into(vol, iso, opts, &mut mesh)?;
+    Ok((mesh, stats))
+}
+
+/// [`extract_volume_stats`] into `mesh`, for an application that extracts again and again
+/// (a slider on the level, an animation): the mesh's positions, triangles and normals are
+/// replaced, written in place in the memory the mesh already holds where it is large
+/// enough, which spares the allocation and the operating system's first touch of fresh
+/// memory. The result is the same mesh, to the byte. After an error the mesh's contents
+/// are unspecified.
+pub fn extract_volume_into(
+    vol: &Volume,
+    iso: f64,
+    opts: &VolumeOptions,
+    mesh: &mut Mesh,
+) -> Result<ExtractStats, ExtractError> {
     vol.validate()?;
     vol.check_geometry()?;
     if vol.dims.iter().any(|&n| n + 2 > Grid3::MAX_DIM as usize) {
@@ -102,19 +119,16 @@ pub fn extract_volume_stats(
     // Index space (of the padded grid) to world: p = origin + A (n - pad).
     let ax = vol.axes;
     let a = DMat3::from_cols(ax[0].into(), ax[1].into(), ax[2].into());
-    let frame = Frame {
-        origin: DVec3::from(vol.origin) - a * DVec3::splat(pad as f64),
-        axes: a,
-    };
+    let frame = Frame::new(DVec3::from(vol.origin) - a * DVec3::splat(pad as f64), a);
     let mut eo = opts.extract.clone();
     if eo.normals == NormalMode::Gradient {
         eo.normals = NormalMode::Grid;
     }
     let run = with_data!(&vol.data, v => {
         let nodes = VolumeNodes::new(v, vol, dims, pad, sign, iso, pad_value, limit);
-        dense::extract_nodes(&nodes, &frame, &eo)
+        dense::extract_nodes_into(&nodes, &frame, &eo, mesh)
     });
-    let (mesh, stats) = match run {
+    let stats = match run {
         Ok(r) => r,
         Err(DenseError::Extract(e)) => return Err(e),
         Err(DenseError::BadValue) => {
@@ -125,7 +139,7 @@ pub fn extract_volume_stats(
             ));
         }
     };
-    Ok((mesh, stats))
+    Ok(stats)
 }
 
 /// The next f32 above `x` (finite `x`; `f32::next_up` needs a newer compiler than ours).
@@ -382,7 +396,7 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::extract::extract;
+    use crate::extract::{Method, extract};
     use crate::sample::DenseSource;
     use glam::Vec3;
 
@@ -476,6 +490,55 @@ mod tests {
                     }
                 }
             }
+        }
+    }
+
+    /// Extracting into a mesh used before (larger or smaller, with or without normals) gives
+    /// the mesh a new one gets, to the byte.
+    #[test]
+    fn extracting_into_a_used_mesh_is_the_same() {
+        let dims = [40usize, 36, 30];
+        let vals: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|i| {
+                let (x, y, z) = (
+                    i % dims[0],
+                    (i / dims[0]) % dims[1],
+                    i / (dims[0] * dims[1]),
+                );
+                let p = Vec3::new(x as f32 - 19.5, y as f32 - 17.0, z as f32 - 14.2);
+                p.length() - 9.0 + 2.0 * (0.4 * x as f32).sin() * (0.3 * y as f32).cos()
+            })
+            .collect();
+        let vol = Volume::new(dims, vals).unwrap();
+        let bits = |m: &Mesh| {
+            let f = |v: &[[f32; 3]]| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+            (f(&m.positions), m.triangles.clone(), f(&m.normals))
+        };
+        let mut kept = Mesh::new();
+        for (iso, normals, method) in [
+            (0.0, NormalMode::None, Method::Mc33),
+            (-4.0, NormalMode::Gradient, Method::Mc33),
+            (3.0, NormalMode::Faces, Method::Classic),
+            (-4.0, NormalMode::None, Method::Classic),
+            (0.0, NormalMode::Gradient, Method::Mc33),
+        ] {
+            let opts = VolumeOptions {
+                extract: ExtractOptions {
+                    normals,
+                    method,
+                    ..Default::default()
+                },
+                close: iso == 3.0,
+                ..Default::default()
+            };
+            let (fresh, s1) = extract_volume_stats(&vol, iso, &opts).unwrap();
+            let s2 = extract_volume_into(&vol, iso, &opts, &mut kept).unwrap();
+            assert!(!fresh.triangles.is_empty());
+            assert!(
+                bits(&fresh) == bits(&kept),
+                "iso {iso} {normals:?} {method:?}"
+            );
+            assert_eq!(s1.boundary_crossings, s2.boundary_crossings);
         }
     }
 
