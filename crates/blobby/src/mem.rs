@@ -115,6 +115,15 @@ impl<T: Copy> Part<'_, T> {
         self.init = self.init.max(at + n);
     }
 
+    /// Asks the kernel to map, in one call, the memory pages lying wholly inside the part
+    /// that are not mapped yet (Linux: `MADV_POPULATE_WRITE`), in place of a trap per page at
+    /// its first write. A hint only: contents are unchanged, and it cannot fail.
+    #[inline]
+    pub(crate) fn prefault(&mut self) {
+        #[cfg(target_os = "linux")]
+        populate_write(self.slots);
+    }
+
     /// The number of slots written: all of `[0, written())`.
     #[inline]
     pub(crate) fn written(&self) -> usize {
@@ -161,6 +170,32 @@ fn madvise_huge<T>(v: &mut [T]) {
     #[allow(unsafe_code)]
     unsafe {
         libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE);
+    }
+}
+
+/// `MADV_POPULATE_WRITE` on the 4 KiB pages wholly inside `v` (slices under 64 KiB left
+/// alone).
+#[cfg(target_os = "linux")]
+fn populate_write<T>(v: &mut [T]) {
+    const PAGE: usize = 4096;
+    let bytes = std::mem::size_of_val(v);
+    if bytes < 16 * PAGE {
+        return;
+    }
+    let start = v.as_mut_ptr() as usize;
+    let (lo, hi) = (start.next_multiple_of(PAGE), (start + bytes) / PAGE * PAGE);
+    if hi <= lo {
+        return;
+    }
+    // SAFETY: `[lo, hi)` lies inside `v`, memory this function borrows mutably, and is
+    // aligned to 4 KiB, a multiple of the base page size on the targets it is built for
+    // (x86-64 and 4 KiB-page arm64; a larger base page makes the call fail, harmlessly).
+    // MADV_POPULATE_WRITE maps the range's pages as a write fault would (pages already
+    // mapped are left alone): contents, mapping and protection are unchanged. Its result
+    // is ignored (EINVAL before Linux 5.14).
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_POPULATE_WRITE);
     }
 }
 
@@ -235,6 +270,31 @@ mod tests {
             std::mem::forget(parts.remove(0));
         });
         assert_eq!(v, [0, 0, 6]);
+    }
+
+    /// Mapping a part's pages ahead of its writes changes nothing: not what it holds, not
+    /// what is written after.
+    #[test]
+    fn prefaulted_parts_keep_their_contents() {
+        let mut v: Vec<u32> = Vec::new();
+        let sizes = [300_000, 5, 700_001];
+        fill_in_parts(&mut v, &sizes, |parts| {
+            parts.into_par_iter().enumerate().for_each(|(p, mut part)| {
+                part.prefault();
+                let n = part.len();
+                part.set_run(0, n / 2, |q| (p * 1_000_000 + q) as u32);
+                part.prefault();
+                part.set_run(n / 2, n - n / 2, |q| (p * 1_000_000 + n / 2 + q) as u32);
+            })
+        });
+        let mut at = 0;
+        for (p, &n) in sizes.iter().enumerate() {
+            assert!(
+                (0..n).all(|q| v[at + q] == (p * 1_000_000 + q) as u32),
+                "part {p}"
+            );
+            at += n;
+        }
     }
 
     /// A slot cannot be written before the slots ahead of it.

@@ -1064,6 +1064,10 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             &e.zs[start[2]..end[2]],
                         ];
                         let t0 = Instant::now();
+                        // This slab's part of the mesh mapped in one call per array (the
+                        // triangles' below), not a trap per page.
+                        epos.prefault();
+                        enrm.prefault();
                         let k0 = s * SLAB;
                         let k1 = (k0 + SLAB).min(nz);
                         let first_vertex = bases[k0 * ny];
@@ -1095,6 +1099,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                         let t0 = Instant::now();
                         let k0 = s * SLAB;
                         let k1 = (k0 + SLAB).min(nz);
+                        tri.prefault();
                         let (tri, xpos) = (&mut tri, &mut xpos);
                         if flip {
                             slab_cells::<true, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
