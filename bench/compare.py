@@ -255,11 +255,13 @@ def run_peer_process(tool, path, iso, threads):
     return r["seconds"], r["triangles"]
 
 
-def run_blobby_library(path, iso, method, threads, reps):
+def run_blobby_library(path, iso, method, threads, reps, reuse=False):
     """(median seconds of the runs after the first, triangles) of `reps` + 1 extractions in
-    one process (examples/extract_loop)."""
+    one process (examples/extract_loop); with `reuse`, each into the mesh of the one before
+    (extract_volume_into)."""
     exe = os.path.join(ROOT, "target", "release", "examples", "extract_loop")
-    out = subprocess.run([exe, path, str(iso), method, str(threads), str(reps + 1)],
+    out = subprocess.run([exe, path, str(iso), method, str(threads), str(reps + 1)]
+                         + (["reuse"] if reuse else []),
                          capture_output=True, text=True, check=True)
     r = json.loads(out.stdout.strip().splitlines()[-1])
     return r["rest_median"], r["triangles"]
@@ -317,6 +319,7 @@ def main():
             if t in threads:
                 peers.append((tool, t, run))
         all_runs = {c: [] for c in configs}
+        reused = []
         peer_runs = {tool: [] for tool, _, _ in peers}
         peer_tris = {}
         if a.protocol == "process":
@@ -343,6 +346,12 @@ def main():
                 time.sleep(PAUSE)
                 s, tris = run_blobby_library(path, iso, c[0], c[2], a.reps)
                 all_runs[c].append((s, tris, 0, 0))
+            # For information (the peers have no such call): an application extracting
+            # again and again into one mesh.
+            for t in threads:
+                time.sleep(PAUSE)
+                s, tris = run_blobby_library(path, iso, "mc33", t, a.reps, reuse=True)
+                reused.append(("blobby MC33, mesh reused", name, t, s, voxels, tris))
             for tool, _, run in peers:
                 time.sleep(PAUSE)
                 run()  # warm-up, left out as blobby's first run is
@@ -369,6 +378,7 @@ def main():
             rows.append(("read once (bound)", name, t, b, voxels, None))
             notes.append(f"{name}: blobby MC33 at {t} thread(s) takes {best[t] / b:.1f}x the "
                          f"read-once bound")
+        rows.extend(reused)
         for tool, t, _ in peers:
             rows.append((tool, name, t, statistics.median(peer_runs[tool]), voxels, peer_tris[tool]))
         del vol
