@@ -3,7 +3,8 @@
 
 use blobby::Vec3;
 use blobby::extract::{
-    ExtractError, ExtractOptions, FieldSampling, Method, NormalMode, extract, extract_field_stats,
+    ExtractError, ExtractOptions, FieldSampling, Method, NormalMode, extract, extract_field_into,
+    extract_field_stats,
 };
 use blobby::field::Field;
 use blobby::grid::{Grid3, Resolution};
@@ -202,5 +203,47 @@ fn dense_sampling_does_not_depend_on_threads() {
         assert_eq!(m.positions, meshes[0].positions);
         assert_eq!(m.triangles, meshes[0].triangles);
         assert_eq!(m.normals, meshes[0].normals);
+    }
+}
+
+/// Meshing into a mesh used before (larger or smaller, with other normals), brick by brick
+/// and through a dense array, gives the mesh a new one gets, to the byte.
+#[test]
+fn meshing_into_a_used_mesh_is_the_same() {
+    let bits = |m: &Mesh| {
+        let f = |v: &[[f32; 3]]| v.iter().flatten().map(|x| x.to_bits()).collect::<Vec<_>>();
+        (f(&m.positions), m.triangles.clone(), f(&m.normals))
+    };
+    let mut kept = Mesh::new();
+    for (name, cells, normals, sampling) in [
+        (
+            "figure.toml",
+            60,
+            NormalMode::Gradient,
+            FieldSampling::Bricks,
+        ),
+        ("blobs.toml", 24, NormalMode::None, FieldSampling::Bricks),
+        ("csg.toml", 50, NormalMode::Faces, FieldSampling::Dense),
+        ("figure.toml", 70, NormalMode::Grid, FieldSampling::Bricks),
+        ("blobs.toml", 40, NormalMode::Gradient, FieldSampling::Dense),
+        (
+            "meta-types.toml",
+            30,
+            NormalMode::None,
+            FieldSampling::Dense,
+        ),
+    ] {
+        let field = example(name);
+        let o = opts(Method::Mc33, normals, sampling);
+        let res = Resolution::Cells(cells);
+        let (fresh, s1) = extract_field_stats(field.as_ref(), res, &o).unwrap();
+        let s2 = extract_field_into(field.as_ref(), res, &o, &mut kept).unwrap();
+        assert!(!fresh.triangles.is_empty(), "{name}");
+        assert!(
+            bits(&fresh) == bits(&kept),
+            "{name} {cells} {normals:?} {sampling:?}"
+        );
+        assert_eq!(s1.row_passes, s2.row_passes, "{name}");
+        assert_eq!(s1.row_passes, sampling == FieldSampling::Dense, "{name}");
     }
 }

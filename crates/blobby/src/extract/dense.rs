@@ -52,7 +52,7 @@ pub(crate) trait Nodes: Sync {
     }
 }
 
-/// Why [`extract_nodes`] stopped.
+/// Why [`extract_nodes_into`] stopped.
 pub(crate) enum DenseError {
     /// An extraction error.
     Extract(ExtractError),
@@ -701,19 +701,9 @@ fn count_cells<N: Nodes>(
 }
 
 /// Extracts the zero set of `nodes`, placed by `frame` (a mirrored frame keeps triangles
-/// outward; normals are transformed by the inverse transpose).
-pub(crate) fn extract_nodes<N: Nodes>(
-    nodes: &N,
-    frame: &Frame,
-    opts: &ExtractOptions,
-) -> Result<(Mesh, ExtractStats), DenseError> {
-    let mut mesh = Mesh::new();
-    let stats = extract_nodes_into(nodes, frame, opts, &mut mesh)?;
-    Ok((mesh, stats))
-}
-
-/// [`extract_nodes`] into `mesh`, whose arrays are replaced (their memory used again where
-/// large enough); after an error its contents are unspecified.
+/// outward; normals are transformed by the inverse transpose), into `mesh`, whose arrays are
+/// replaced (their memory used again where large enough); after an error its contents are
+/// unspecified.
 pub(crate) fn extract_nodes_into<N: Nodes>(
     nodes: &N,
     frame: &Frame,

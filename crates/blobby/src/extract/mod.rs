@@ -205,11 +205,26 @@ pub fn extract_field_stats<F: Field + ?Sized>(
     res: Resolution,
     opts: &ExtractOptions,
 ) -> Result<(Mesh, ExtractStats), ExtractError> {
+    let mut mesh = Mesh::new();
+    let stats = extract_field_into(field, res, opts, &mut mesh)?;
+    Ok((mesh, stats))
+}
+
+/// [`extract_field_stats`] into `mesh`, for an application that meshes again and again (an
+/// editor, an animation): the mesh's positions, triangles and normals are replaced, in the
+/// memory the mesh already holds where it is large enough. The result is the same mesh, to
+/// the byte. After an error the mesh's contents are unspecified.
+pub fn extract_field_into<F: Field + ?Sized>(
+    field: &F,
+    res: Resolution,
+    opts: &ExtractOptions,
+    mesh: &mut Mesh,
+) -> Result<ExtractStats, ExtractError> {
     let grid = Grid3::fit(&field.bounds(), res, 1)?;
     let src = FieldSource::new(field, grid);
-    let (mesh, mut stats) = extract(&src, opts)?;
+    let mut stats = extract_into(&src, opts, mesh)?;
     stats.evaluated = src.evaluated();
-    Ok((mesh, stats))
+    Ok(stats)
 }
 
 struct BrickMesh {
@@ -280,6 +295,17 @@ pub fn extract(
     src: &dyn BrickSource,
     opts: &ExtractOptions,
 ) -> Result<(Mesh, ExtractStats), ExtractError> {
+    let mut mesh = Mesh::new();
+    let stats = extract_into(src, opts, &mut mesh)?;
+    Ok((mesh, stats))
+}
+
+/// [`extract`] into `mesh` (see [`extract_field_into`]).
+pub fn extract_into(
+    src: &dyn BrickSource,
+    opts: &ExtractOptions,
+    mesh: &mut Mesh,
+) -> Result<ExtractStats, ExtractError> {
     let grid = *src.grid();
     if grid.dims.iter().any(|&d| d < 2) {
         return Err(ExtractError::Input(format!(
@@ -292,7 +318,7 @@ pub fn extract(
             dims: grid.dims.map(|d| d as usize),
             values,
         };
-        return match dense::extract_nodes(&nodes, &dense::Frame::of_grid(&grid), opts) {
+        return match dense::extract_nodes_into(&nodes, &dense::Frame::of_grid(&grid), opts, mesh) {
             Ok(r) => Ok(r),
             Err(dense::DenseError::Extract(e)) => Err(e),
             Err(dense::DenseError::BadValue) => Err(ExtractError::Input(
@@ -311,7 +337,7 @@ pub fn extract(
         culled,
     } = candidate_bricks(src, nb);
     if use_dense(src, &grid, candidates.len(), opts)? {
-        return extract_sampled(src, &grid, nb, &candidates, &culled, opts);
+        return extract_sampled(src, &grid, nb, &candidates, &culled, opts, mesh);
     }
     let total = candidates.len() as u64;
     let done = AtomicU64::new(0);
@@ -375,11 +401,11 @@ pub fn extract(
     };
     stats.sample_seconds = fill_ns.load(Ordering::Relaxed) as f64 * 1e-9;
     stats.polygonize_seconds = poly_ns.load(Ordering::Relaxed) as f64 * 1e-9;
-    let (mesh, merge_s, normals_s) = merge(&bricks, nb, &grid, src, opts)?;
+    let (merge_s, normals_s) = merge(&bricks, nb, &grid, src, opts, mesh)?;
     stats.merge_seconds = merge_s;
     stats.normals_seconds = normals_s;
     stats.active_bricks = bricks.len() as u64;
-    Ok((mesh, stats))
+    Ok(stats)
 }
 
 /// Whether to sample a field into a dense array (see [`FieldSampling`]), given how many
@@ -439,7 +465,8 @@ fn extract_sampled(
     candidates: &[[u32; 3]],
     culled: &[([u32; 3], u32)],
     opts: &ExtractOptions,
-) -> Result<(Mesh, ExtractStats), ExtractError> {
+    mesh: &mut Mesh,
+) -> Result<ExtractStats, ExtractError> {
     let cancelled = || {
         opts.cancel
             .as_ref()
@@ -456,8 +483,8 @@ fn extract_sampled(
     if analytic {
         row_opts.normals = NormalMode::None;
     }
-    let (mut mesh, mut stats) =
-        match dense::extract_nodes(&nodes, &dense::Frame::of_grid(grid), &row_opts) {
+    let mut stats =
+        match dense::extract_nodes_into(&nodes, &dense::Frame::of_grid(grid), &row_opts, mesh) {
             Ok(r) => r,
             Err(dense::DenseError::Extract(e)) => return Err(e),
             Err(dense::DenseError::BadValue) => {
@@ -470,16 +497,14 @@ fn extract_sampled(
     drop(s.values);
     if analytic {
         let t = std::time::Instant::now();
-        let mut normals: Vec<[f32; 3]> = mesh
-            .positions
-            .par_iter()
-            .map(|&p| {
-                src.gradient(Vec3::from(p))
-                    .unwrap_or(Vec3::ZERO)
-                    .normalize_or_zero()
-                    .to_array()
-            })
-            .collect();
+        let mut normals = std::mem::take(&mut mesh.normals);
+        normals.clear();
+        normals.par_extend(mesh.positions.par_iter().map(|&p| {
+            src.gradient(Vec3::from(p))
+                .unwrap_or(Vec3::ZERO)
+                .normalize_or_zero()
+                .to_array()
+        }));
         fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
         mesh.normals = normals;
         stats.normals_seconds += t.elapsed().as_secs_f64();
@@ -487,7 +512,7 @@ fn extract_sampled(
     stats.active_bricks = s.filled;
     stats.evaluated = s.filled * BRICK_LEN as u64;
     stats.sample_seconds += s.seconds;
-    Ok((mesh, stats))
+    Ok(stats)
 }
 
 /// The bricks the surface may cross, found by splitting the brick grid as an octree and
@@ -750,19 +775,18 @@ fn merge(
     grid: &Grid3,
     src: &dyn BrickSource,
     opts: &ExtractOptions,
-) -> Result<(Mesh, f64, f64), ExtractError> {
+    mesh: &mut Mesh,
+) -> Result<(f64, f64), ExtractError> {
     let t_merge = std::time::Instant::now();
     let nbu = nb.map(|v| v as usize);
     let mut slot = vec![u32::MAX; nbu[0] * nbu[1] * nbu[2]];
     let mut offsets = Vec::with_capacity(bricks.len());
     let mut total = 0u64;
-    let mut total_tris = 0usize;
     for (i, b) in bricks.iter().enumerate() {
         let br = b.brick.map(|v| v as usize);
         slot[br[0] + nbu[0] * (br[1] + nbu[1] * br[2])] = i as u32;
         offsets.push(total);
         total += b.owned as u64;
-        total_tris += b.tris.len();
     }
     if total > u32::MAX as u64 {
         return Err(ExtractError::TooManyVertices(total));
@@ -819,52 +843,46 @@ fn merge(
             }
         });
     }
-    // Positions and triangles, each brick into its own part.
-    let mut mesh = Mesh::new();
-    mesh.positions = vec![[0.0; 3]; total_all as usize];
-    mesh.triangles = vec![[0; 3]; total_tris];
-    crate::mem::advise_huge_pages(&mut mesh.positions);
-    crate::mem::advise_huge_pages(&mut mesh.triangles);
-    {
-        let (owned_part, orphan_part) = mesh.positions.split_at_mut(total as usize);
-        let mut pos_parts = Vec::with_capacity(bricks.len());
-        let mut tri_parts = Vec::with_capacity(bricks.len());
-        let (mut pr, mut tr) = (owned_part, &mut mesh.triangles[..]);
-        for b in bricks {
-            let (p, rest) = pr.split_at_mut(b.owned as usize);
-            pr = rest;
-            let (t, rest) = tr.split_at_mut(b.tris.len());
-            tr = rest;
-            pos_parts.push(p);
-            tri_parts.push(t);
+    // Positions and triangles, each brick into its own parts (in place, not cleared first).
+    let pos_sizes: Vec<usize> = bricks
+        .iter()
+        .map(|b| b.owned as usize)
+        .chain([orphans.len()])
+        .collect();
+    let tri_sizes: Vec<usize> = bricks.iter().map(|b| b.tris.len()).collect();
+    crate::mem::fill_in_parts(&mut mesh.positions, &pos_sizes, |mut pos_parts| {
+        let mut orphan_part = pos_parts.pop().expect("the orphans' part");
+        crate::mem::fill_in_parts(&mut mesh.triangles, &tri_sizes, |tri_parts| {
+            bricks
+                .par_iter()
+                .zip(pos_parts)
+                .zip(tri_parts)
+                .zip(&maps)
+                .for_each(|(((b, mut pos), mut tri), (map, _))| {
+                    pos.prefault();
+                    tri.prefault();
+                    let owned = b.positions.iter().zip(&b.owner).filter(|(_, o)| **o == 0);
+                    for (q, (p, _)) in owned.enumerate() {
+                        pos.set(q, p.to_array());
+                    }
+                    tri.set_run(0, b.tris.len(), |q| b.tris[q].map(|r| map[r as usize]));
+                });
+        });
+        for (q, &(_, bi, li)) in orphans.iter().enumerate() {
+            orphan_part.set(q, bricks[bi].positions[li].to_array());
         }
-        bricks
-            .par_iter()
-            .zip(pos_parts)
-            .zip(tri_parts)
-            .zip(&maps)
-            .for_each(|(((b, pos), tri), (map, _))| {
-                let owned = b.positions.iter().zip(&b.owner).filter(|(_, o)| **o == 0);
-                for (dst, (p, _)) in pos.iter_mut().zip(owned) {
-                    *dst = p.to_array();
-                }
-                for (dst, t) in tri.iter_mut().zip(&b.tris) {
-                    *dst = t.map(|r| map[r as usize]);
-                }
-            });
-        for (dst, &(_, bi, li)) in orphan_part.iter_mut().zip(&orphans) {
-            *dst = bricks[bi].positions[li].to_array();
-        }
-    }
+    });
     drop(maps);
     let merge_s = t_merge.elapsed().as_secs_f64();
     let t_normals = std::time::Instant::now();
     // Normals.
     match opts.normals {
-        NormalMode::None => {}
-        NormalMode::Faces => crate::mesh::face_normals_into(&mut mesh),
+        NormalMode::None => mesh.normals.clear(),
+        NormalMode::Faces => crate::mesh::face_normals_into(mesh),
         mode => {
-            let mut normals: Vec<[f32; 3]> = Vec::with_capacity(mesh.positions.len());
+            let mut normals = std::mem::take(&mut mesh.normals);
+            normals.clear();
+            normals.reserve_exact(mesh.positions.len());
             crate::mem::advise_huge_pages(normals.spare_capacity_mut());
             let per: Vec<Vec<[f32; 3]>> = bricks
                 .par_iter()
@@ -883,7 +901,7 @@ fn merge(
             mesh.normals = normals;
         }
     }
-    Ok((mesh, merge_s, t_normals.elapsed().as_secs_f64()))
+    Ok((merge_s, t_normals.elapsed().as_secs_f64()))
 }
 
 /// Replaces zero normals (added vertices, vanishing gradients) by area-weighted face normals.
