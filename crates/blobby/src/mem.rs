@@ -154,23 +154,7 @@ pub(crate) fn advise_huge_pages<T>(v: &mut [T]) {
 #[cfg(target_os = "linux")]
 fn madvise_huge<T>(v: &mut [T]) {
     const HUGE: usize = 2 << 20;
-    let bytes = std::mem::size_of_val(v);
-    if bytes < 2 * HUGE {
-        return;
-    }
-    let start = v.as_mut_ptr() as usize;
-    let (lo, hi) = (start.next_multiple_of(HUGE), (start + bytes) / HUGE * HUGE);
-    if hi <= lo {
-        return;
-    }
-    // SAFETY: `[lo, hi)` lies inside `v`, memory this function borrows mutably, and is
-    // aligned to 2 MiB, a multiple of every base page size. MADV_HUGEPAGE changes only
-    // which page size later faults in that range use: not the contents, the mapping or
-    // its protection. Its result is ignored (EINVAL where the kernel has no THP).
-    #[allow(unsafe_code)]
-    unsafe {
-        libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_HUGEPAGE);
-    }
+    advise_within(v, HUGE, 2 * HUGE, Advice::HugePages);
 }
 
 /// `MADV_POPULATE_WRITE` on the 4 KiB pages wholly inside `v` (slices under 64 KiB left
@@ -178,24 +162,48 @@ fn madvise_huge<T>(v: &mut [T]) {
 #[cfg(target_os = "linux")]
 fn populate_write<T>(v: &mut [T]) {
     const PAGE: usize = 4096;
+    advise_within(v, PAGE, 16 * PAGE, Advice::PopulateWrite);
+}
+
+/// The two pieces of advice given, neither of which changes memory's contents.
+#[cfg(target_os = "linux")]
+enum Advice {
+    /// `MADV_HUGEPAGE`: later faults in the range use huge pages.
+    HugePages,
+    /// `MADV_POPULATE_WRITE`: the range's pages are mapped now, as write faults would map them.
+    PopulateWrite,
+}
+
+/// Gives `advice` for the part of `v` aligned to `align` (a power of two, a multiple of
+/// 4 KiB), unless `v` is under `min_bytes`. A hint: the result is ignored.
+#[cfg(target_os = "linux")]
+fn advise_within<T>(v: &mut [T], align: usize, min_bytes: usize, advice: Advice) {
     let bytes = std::mem::size_of_val(v);
-    if bytes < 16 * PAGE {
+    if bytes < min_bytes {
         return;
     }
     let start = v.as_mut_ptr() as usize;
-    let (lo, hi) = (start.next_multiple_of(PAGE), (start + bytes) / PAGE * PAGE);
+    let (lo, hi) = (
+        start.next_multiple_of(align),
+        (start + bytes) / align * align,
+    );
     if hi <= lo {
         return;
     }
+    let flag = match advice {
+        Advice::HugePages => libc::MADV_HUGEPAGE,
+        Advice::PopulateWrite => libc::MADV_POPULATE_WRITE,
+    };
     // SAFETY: `[lo, hi)` lies inside `v`, memory this function borrows mutably, and is
-    // aligned to 4 KiB, a multiple of the base page size on the targets it is built for
-    // (x86-64 and 4 KiB-page arm64; a larger base page makes the call fail, harmlessly).
-    // MADV_POPULATE_WRITE maps the range's pages as a write fault would (pages already
-    // mapped are left alone): contents, mapping and protection are unchanged. Its result
-    // is ignored (EINVAL before Linux 5.14).
+    // aligned to `align`, a multiple of 4 KiB, the base page size on the targets this is built
+    // for (x86-64, and arm64 with 4 KiB pages; a larger base page makes the call fail,
+    // harmlessly). Neither piece of advice changes the range's contents, mapping or
+    // protection: MADV_HUGEPAGE only which page size later faults use, MADV_POPULATE_WRITE
+    // maps the pages now as write faults would (pages already mapped are left alone). The
+    // result is ignored (EINVAL where the kernel has no THP, or before Linux 5.14).
     #[allow(unsafe_code)]
     unsafe {
-        libc::madvise(lo as *mut libc::c_void, hi - lo, libc::MADV_POPULATE_WRITE);
+        libc::madvise(lo as *mut libc::c_void, hi - lo, flag);
     }
 }
 
