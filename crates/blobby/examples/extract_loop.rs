@@ -53,7 +53,10 @@ fn main() {
     let mut stages = (0.0, 0.0);
     let mut first_stages = (0.0, 0.0);
     let mut kept = Mesh::new();
+    // Minor page faults (first touches of memory) of the first run and of the last.
+    let mut faults = (0, 0);
     for rep in 0..reps {
+        let f0 = minor_faults();
         let t = Instant::now();
         let run = if reuse {
             pool.install(|| extract_volume_into(&file.volume, iso, &opts, &mut kept))
@@ -69,6 +72,11 @@ fn main() {
             std::process::exit(2)
         });
         times.push(t.elapsed().as_secs_f64());
+        let f = minor_faults().saturating_sub(f0);
+        if rep == 0 {
+            faults.0 = f;
+        }
+        faults.1 = f;
         let mesh = &kept;
         tris = mesh.triangles.len();
         stages = (stats.sample_seconds, stats.polygonize_seconds);
@@ -84,13 +92,27 @@ fn main() {
     let rest_median = rest[rest.len() / 2];
     times.sort_by(f64::total_cmp);
     println!(
-        "{{\"first\": {:.4}, \"median\": {:.4}, \"rest_median\": {rest_median:.5}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}, \"first_pass1_cpu\": {:.4}, \"first_cells_cpu\": {:.4}}}",
+        "{{\"first\": {:.4}, \"median\": {:.4}, \"rest_median\": {rest_median:.5}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}, \"first_pass1_cpu\": {:.4}, \"first_cells_cpu\": {:.4}, \"first_faults\": {}, \"last_faults\": {}}}",
         first,
         times[reps / 2],
         times[0],
         stages.0,
         stages.1,
         first_stages.0,
-        first_stages.1
+        first_stages.1,
+        faults.0,
+        faults.1
     );
+}
+
+/// The process's minor page faults so far (Linux: field 10 of `/proc/self/stat`; 0 elsewhere).
+fn minor_faults() -> u64 {
+    std::fs::read_to_string("/proc/self/stat")
+        .ok()
+        .and_then(|s| {
+            // (The command name, field 2, is in parentheses and may hold spaces.)
+            let after = &s[s.rfind(')')? + 1..];
+            after.split_whitespace().nth(7)?.parse().ok()
+        })
+        .unwrap_or(0)
 }

@@ -120,8 +120,7 @@ impl<T: Copy> Part<'_, T> {
     /// its first write. A hint only: contents are unchanged, and it cannot fail.
     #[inline]
     pub(crate) fn prefault(&mut self) {
-        #[cfg(target_os = "linux")]
-        populate_write(self.slots);
+        prefault(self.slots);
     }
 
     /// The number of slots written: all of `[0, written())`.
@@ -135,6 +134,28 @@ impl<T> Drop for Part<'_, T> {
     fn drop(&mut self) {
         self.done.store(self.init, Ordering::Release);
     }
+}
+
+/// Asks the kernel to map, in one call, the 4 KiB pages wholly inside `v` that are not mapped
+/// yet (Linux: `MADV_POPULATE_WRITE`; slices under 64 KiB are left alone), in place of a trap
+/// per page at their first writes: for memory about to be written through. A hint only:
+/// contents are unchanged, and it cannot fail.
+#[inline]
+pub(crate) fn prefault<T>(v: &mut [T]) {
+    #[cfg(target_os = "linux")]
+    populate_write(v);
+    #[cfg(not(target_os = "linux"))]
+    let _ = v;
+}
+
+/// `n` zeros (`T::default()`), their memory mapped in one call ([`prefault`]) before they
+/// are written, where `vec![0; n]` would take pages cleared by the kernel one trap at a time
+/// as they are first written.
+pub(crate) fn zeroed<T: Copy + Default>(n: usize) -> Vec<T> {
+    let mut v = Vec::with_capacity(n);
+    prefault(v.spare_capacity_mut());
+    v.resize(n, T::default());
+    v
 }
 
 /// Asks the kernel to back the 2 MiB-aligned part of `v` with huge pages when it is first
@@ -302,6 +323,20 @@ mod tests {
                 "part {p}"
             );
             at += n;
+        }
+    }
+
+    /// `zeroed` gives zeros whatever the memory held before (freed memory used again), large
+    /// (mapped ahead) and small.
+    #[test]
+    fn zeroed_vectors_are_zero() {
+        for n in [0usize, 1, 1000, 300_001] {
+            drop(vec![u32::MAX; n]);
+            let v = super::zeroed::<u32>(n);
+            assert_eq!(v.len(), n);
+            assert!(v.iter().all(|&x| x == 0), "{n}");
+            let w = super::zeroed::<[u32; 3]>(n);
+            assert!(w.iter().all(|&x| x == [0; 3]), "{n}");
         }
     }
 

@@ -567,8 +567,9 @@ struct SlabEdges {
 }
 
 impl SlabEdges {
-    /// Asks for huge pages for the arrays' room past their ends when they have grown since
-    /// their capacities were `advised` (then updated).
+    /// Asks for huge pages for the arrays' room past their ends, and maps it in one call
+    /// ([`crate::mem::prefault`]), when they have grown since their capacities were `advised`
+    /// (then updated).
     fn advise_grown(&mut self, advised: &mut [usize; 3]) {
         for (v, a) in [&mut self.xs, &mut self.ys, &mut self.zs]
             .into_iter()
@@ -577,6 +578,7 @@ impl SlabEdges {
             if v.capacity() != *a {
                 *a = v.capacity();
                 crate::mem::advise_huge_pages(v.spare_capacity_mut());
+                crate::mem::prefault(v.spare_capacity_mut());
             }
         }
     }
@@ -720,8 +722,8 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     };
     let words = nx.div_ceil(64);
     let nrows = ny * nz;
-    // Bits, row states, offsets and bases, before anything is allocated.
-    let book = nrows as f64 * (words as f64 * 8.0 + 1.0 + 4.0 + 4.0);
+    // Bits, row states, offsets and starts, before anything is allocated.
+    let book = nrows as f64 * (words as f64 * 8.0 + 1.0 + 4.0 + 12.0);
     if book > opts.memory_limit as f64 {
         return Err(ExtractError::Grid(GridError::TooLarge {
             dims: dims.map(|d| d as u64),
@@ -743,10 +745,12 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     // its top z edges and cells.
     let sample_ns = AtomicU64::new(0);
     let bad = AtomicBool::new(false);
-    let mut state = vec![0u8; nrows];
-    let mut offsets = vec![0u32; nrows];
-    // Crossed edges starting on each node row; made the row's first vertex after pass 1.
-    let mut bases = vec![0u32; nrows];
+    let mut state = crate::mem::zeroed::<u8>(nrows);
+    let mut offsets = crate::mem::zeroed::<u32>(nrows);
+    // Crossed edges starting on each node row, per axis; made the first vertex of the row's
+    // edges along each axis after pass 1 (a row's x edges come first, then its y edges, then
+    // its z edges).
+    let mut starts = crate::mem::zeroed::<[u32; 3]>(nrows);
     let slab_rows = ny * SLAB;
     let full_last = if nx % 64 == 0 {
         u64::MAX
@@ -782,7 +786,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     let pass1: Vec<(Vec<SlabOut>, SlabEdges)> = state
         .par_chunks_mut(group_rows)
         .zip(offsets.par_chunks_mut(group_rows))
-        .zip(bases.par_chunks_mut(group_rows))
+        .zip(starts.par_chunks_mut(group_rows))
         .enumerate()
         .map(|(g, ((gst, goff), gcnt))| {
             let mut e = SlabEdges::default();
@@ -867,12 +871,12 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                                 e.xs.push(param(here(i), here(i + 1)));
                                             },
                                         );
-                                        cnt[r] += (e.xs.len() - n0) as u32;
+                                        cnt[r][0] = (e.xs.len() - n0) as u32;
                                     }
                                     // y edges of the row before.
                                     if j > 0 && (cs == 2 || st[r - 1] != cs) {
                                         let back = nodes.row_rel(j - 1, k);
-                                        cnt[r - 1] += push_between(
+                                        cnt[r - 1][1] = push_between(
                                             stored(r - 1),
                                             &cur,
                                             back,
@@ -887,7 +891,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                     if cs == 2 || st[rb] != cs {
                                         let (lower, here) =
                                             (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
-                                        cnt[rb] +=
+                                        cnt[rb][2] =
                                             push_between(stored(rb), &cur, lower, here, &mut e.zs);
                                     }
                                 }
@@ -915,7 +919,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             }
                         }
                     });
-                    sc.rows_vertices = cnt.iter().map(|&c| c as u64).sum();
+                    sc.rows_vertices = cnt.iter().flatten().map(|&c| c as u64).sum();
                     mixed.shrink_to_fit();
                     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if let Some(p) = &opts.progress {
@@ -994,9 +998,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
         }
         .into());
     }
-    // Row bases: the first vertex of each node row.
+    // The first vertex of each node row's edges along each axis.
     let mut acc = 0u32;
-    for b in &mut bases {
+    for b in starts.iter_mut().flatten() {
         let c = *b;
         *b = acc;
         acc += c;
@@ -1060,7 +1064,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                         enrm.prefault();
                         let k0 = s * SLAB;
                         let k1 = (k0 + SLAB).min(nz);
-                        let first_vertex = bases[k0 * ny];
+                        let first_vertex = starts[k0 * ny][0];
                         let boundary = slab_vertices(
                             &ctx,
                             frame,
@@ -1070,7 +1074,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             &mut epos,
                             &mut enrm,
                             first_vertex,
-                            &bases,
+                            &starts,
                             ts,
                         );
                         debug_assert_eq!(epos.written(), epos.len());
@@ -1092,9 +1096,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                         tri.prefault();
                         let (tri, xpos) = (&mut tri, &mut xpos);
                         if flip {
-                            slab_cells::<true, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
+                            slab_cells::<true, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
                         } else {
-                            slab_cells::<false, N>(&ctx, frame, k0..k1, &bases, tri, xpos, xbase);
+                            slab_cells::<false, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
                         }
                         poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
                         let d = done.fetch_add(1, Ordering::Relaxed) + 1;
@@ -1145,7 +1149,7 @@ fn slab_vertices<N: Nodes>(
     pos: &mut Part<'_, [f32; 3]>,
     nrm: &mut Part<'_, [f32; 3]>,
     first_vertex: u32,
-    bases: &[u32],
+    starts: &[[u32; 3]],
     ts: [&[f32]; 3],
 ) -> u64 {
     let [_, ny, nz] = ctx.dims;
@@ -1154,11 +1158,11 @@ fn slab_vertices<N: Nodes>(
     for k in layers {
         for j in 0..ny {
             let r = j + ny * k;
-            let end = bases.get(r + 1).copied().unwrap_or(edge_vertices);
-            if end == bases[r] {
+            let end = starts.get(r + 1).map_or(edge_vertices, |s| s[0]);
+            if end == starts[r][0] {
                 continue;
             }
-            let mut at = (bases[r] - first_vertex) as usize;
+            let mut at = (starts[r][0] - first_vertex) as usize;
             let b = ctx.row(j, k);
             for axis in 0..3 {
                 if (axis == 1 && j + 1 == ny) || (axis == 2 && k + 1 == nz) {
@@ -1360,7 +1364,7 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
     ctx: &Ctx<'_, N>,
     frame: &Frame,
     layers: std::ops::Range<usize>,
-    bases: &[u32],
+    starts: &[[u32; 3]],
     tri: &mut Part<'_, [u32; 3]>,
     xpos: &mut Part<'_, [f32; 3]>,
     xbase: u32,
@@ -1385,36 +1389,16 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                     j + ny * (k + 1),
                     j + 1 + ny * (k + 1),
                 ];
-                // First vertex of each stream's edges: a row's x edges come first, then its
-                // y edges, then its z edges.
-                let count_x = |row: &[u64]| -> u32 {
-                    (0..ctx.words)
-                        .map(|w| ctx.x_edges(row, w).count_ones())
-                        .sum()
-                };
-                let count_y = |a: &[u64], b: &[u64]| -> u32 {
-                    a.iter().zip(b).map(|(x, y)| (x ^ y).count_ones()).sum()
-                };
-                let (b00, b10, b01) = (ctx.row(j, k), ctx.row(j + 1, k), ctx.row(j, k + 1));
-                let y00 = count_x(b00);
-                let y01 = count_x(b01);
-                let z00 = y00 + count_y(b00, b10);
-                let x10 = count_x(b10);
-                let z10 = x10
-                    + if j + 2 < ny {
-                        count_y(b10, ctx.row(j + 2, k))
-                    } else {
-                        0
-                    };
+                // First vertex of each stream's edges.
                 let sbase: [u32; 8] = [
-                    bases[r[0]],
-                    bases[r[1]],
-                    bases[r[2]],
-                    bases[r[3]],
-                    bases[r[0]] + y00,
-                    bases[r[2]] + y01,
-                    bases[r[0]] + z00,
-                    bases[r[1]] + z10,
+                    starts[r[0]][0],
+                    starts[r[1]][0],
+                    starts[r[2]][0],
+                    starts[r[3]][0],
+                    starts[r[0]][1],
+                    starts[r[2]][1],
+                    starts[r[0]][2],
+                    starts[r[1]][2],
                 ];
                 let rows = ctx.cell_rows(j, k);
                 // Per stream: the crossed edges before the current word.
@@ -1422,6 +1406,11 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
                 for w in 0..ncells.div_ceil(64) {
                     let cw = cell_word(rows, w, ncells);
                     let mut active = cw.active;
+                    if active == 0 {
+                        // No crossed cell, so no crossed edge of the four rows in this word:
+                        // every node of the word is a corner of one of its cells.
+                        continue;
+                    }
                     let masks = [
                         ctx.x_edges(rows[0], w),
                         ctx.x_edges(rows[1], w),
