@@ -31,8 +31,19 @@ pub(crate) fn fill_in_parts<T: Copy + Default, R>(
     sizes: &[usize],
     write: impl FnOnce(Vec<Part<'_, T>>) -> R,
 ) -> R {
-    let len: usize = sizes.iter().sum();
     vec.clear();
+    fill_in_parts_after(vec, sizes, write)
+}
+
+/// [`fill_in_parts`] after the vector's present elements, which are kept (not cleared or
+/// moved): the parts follow them, and the vector's length is theirs plus the parts'.
+pub(crate) fn fill_in_parts_after<T: Copy + Default, R>(
+    vec: &mut Vec<T>,
+    sizes: &[usize],
+    write: impl FnOnce(Vec<Part<'_, T>>) -> R,
+) -> R {
+    let len: usize = sizes.iter().sum();
+    let kept = vec.len();
     vec.reserve_exact(len);
     advise_huge_pages(&mut vec.spare_capacity_mut()[..len]);
     let written: Vec<AtomicUsize> = sizes.iter().map(|_| AtomicUsize::new(0)).collect();
@@ -61,14 +72,15 @@ pub(crate) fn fill_in_parts<T: Copy + Default, R>(
         }
         at += n;
     }
-    // SAFETY: the capacity is at least `len` (reserved above) and every element below `len`
-    // is initialised: each part's slots `[0, init)` were written by `Part::set`, which only
-    // writes a slot at most its count of written slots and so keeps `[0, init)` written,
-    // and the remaining `[init, n)` were just written with `T::default()`. The parts are gone:
-    // they borrowed `vec` for the call to `write` only.
+    // SAFETY: the capacity is at least `kept + len` (reserved above) and every element below
+    // it is initialised: those below `kept` were already, and of the `len` after them each
+    // part's slots `[0, init)` were written by `Part::set`, which only writes a slot at most
+    // its count of written slots and so keeps `[0, init)` written, and the remaining
+    // `[init, n)` were just written with `T::default()`. The parts are gone: they borrowed
+    // `vec` for the call to `write` only.
     #[allow(unsafe_code)]
     unsafe {
-        vec.set_len(len);
+        vec.set_len(kept + len);
     }
     out
 }
@@ -324,6 +336,28 @@ mod tests {
             );
             at += n;
         }
+    }
+
+    /// Parts filled after a vector's present elements leave those alone, in place.
+    #[test]
+    fn parts_after_keep_what_is_there() {
+        let mut v: Vec<u32> = (0..1000).collect();
+        v.reserve(10_000);
+        let before = v.as_ptr();
+        super::fill_in_parts_after(&mut v, &[3, 2, 5000], |parts| {
+            parts.into_par_iter().enumerate().for_each(|(p, mut part)| {
+                // The middle part is left unwritten: zeros.
+                if p != 1 {
+                    let n = part.len();
+                    part.set_run(0, n, |q| (p * 10_000 + q) as u32);
+                }
+            })
+        });
+        assert_eq!(v.as_ptr(), before);
+        assert_eq!(v.len(), 1000 + 5005);
+        assert!((0..1000).all(|i| v[i] == i as u32));
+        assert_eq!(&v[1000..1005], &[0, 1, 2, 0, 0]);
+        assert!((0..5000).all(|q| v[1005 + q] == (20_000 + q) as u32));
     }
 
     /// `zeroed` gives zeros whatever the memory held before (freed memory used again), large

@@ -1,17 +1,21 @@
 //! Extraction from dense node arrays, in passes over rows of nodes, in the manner of Flying
 //! Edges (Schroeder, Maynard and Geveci, 2015):
 //!
-//! 1. **Classify and count**, in one pass over the samples. Every node row becomes a bit set
-//!    (bit `i` set when node `i` is inside), one bit per node, read straight from the
+//! 1. **Classify, place and count**, in one pass over the samples. Every node row becomes a
+//!    bit set (bit `i` set when node `i` is inside), one bit per node, read straight from the
 //!    source's own storage. The crossing parameter of each crossed edge is taken while its
-//!    samples are in cache; the crossed x, y and z edges starting on each node row are
-//!    counted, and so are the triangles and added vertices of each cell row once its four
-//!    node rows are classified. Prefix sums give every row its first vertex and every slab its
-//!    first triangle, so the mesh is allocated once, at its exact size.
-//! 2. **Generate.** Each slab writes its vertices (one per crossed grid edge, in row order:
-//!    x edges, then y, then z) and triangles into its own part of the output. A cell finds the
-//!    vertex of each of its edges by rank (the popcount of the crossed edges before it in the
-//!    edge's row): no map from edges to vertices, no merge, no locks.
+//!    samples are in cache: the first group of slabs places the vertex at once, straight into
+//!    the mesh's array, the other groups (on more threads) keep the parameter for pass 2.
+//!    Where each node row's runs of x, y and z vertices start is recorded, and the triangles
+//!    and added vertices of each cell row are counted once its four node rows are classified.
+//!    Prefix sums give every slab its first vertex and first triangle, so the mesh's arrays
+//!    are sized once, exactly.
+//! 2. **Generate.** Each slab of the later groups writes its vertices from their parameters
+//!    into its own part of the output (in the order pass 1 found them: per node row read, its
+//!    x edges, the y edges of the row before, the z edges of the row one layer back), then
+//!    every slab its triangles. A cell finds the vertex of each of its edges by rank (its
+//!    row's run start plus the popcount of the crossed edges before it in the row): no map
+//!    from edges to vertices, no merge, no locks.
 //!
 //! Cells use the same rule as everywhere else ([`super::cell`]): the triangulations that the
 //! faces alone decide are cached by sign configuration and face decisions; the rest (interior
@@ -27,8 +31,8 @@ use crate::mesh::Mesh;
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
 use std::cell::RefCell;
+use std::sync::OnceLock;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 /// Node layers per slab, the unit of parallel work.
@@ -557,29 +561,42 @@ impl Frame {
     }
 }
 
-/// The crossing parameters of one slab's crossed edges, per axis, in vertex order (node rows
-/// in order, and along each row in order of `i`).
+/// The edge vertices of a group of slabs, slab after slab, each slab's in the order the
+/// classifying pass finds them (see [`extract_nodes_into`]): where the group is `direct`,
+/// their positions and (when wanted) normals, else their crossing parameters, for the
+/// vertex pass.
 #[derive(Default)]
-struct SlabEdges {
-    xs: Vec<f32>,
-    ys: Vec<f32>,
-    zs: Vec<f32>,
+struct GroupVertices {
+    direct: bool,
+    pos: Vec<[f32; 3]>,
+    nrm: Vec<[f32; 3]>,
+    ts: Vec<f32>,
 }
 
-impl SlabEdges {
-    /// Asks for huge pages for the arrays' room past their ends, and maps it in one call
-    /// ([`crate::mem::prefault`]), when they have grown since their capacities were `advised`
-    /// (then updated).
-    fn advise_grown(&mut self, advised: &mut [usize; 3]) {
-        for (v, a) in [&mut self.xs, &mut self.ys, &mut self.zs]
-            .into_iter()
-            .zip(advised)
-        {
-            if v.capacity() != *a {
-                *a = v.capacity();
-                crate::mem::advise_huge_pages(v.spare_capacity_mut());
-                crate::mem::prefault(v.spare_capacity_mut());
+impl GroupVertices {
+    /// The vertices held.
+    #[inline]
+    fn len(&self) -> usize {
+        if self.direct {
+            self.pos.len()
+        } else {
+            self.ts.len()
+        }
+    }
+
+    /// Asks for huge pages for the arrays' room past their ends when they have grown since
+    /// their capacities were `advised` (then updated).
+    fn advise_grown(&mut self, advised: &mut [usize; 2]) {
+        if self.direct {
+            for (v, a) in [&mut self.pos, &mut self.nrm].into_iter().zip(advised) {
+                if v.capacity() != *a {
+                    *a = v.capacity();
+                    crate::mem::advise_huge_pages(v.spare_capacity_mut());
+                }
             }
+        } else if self.ts.capacity() != advised[0] {
+            advised[0] = self.ts.capacity();
+            crate::mem::advise_huge_pages(self.ts.spare_capacity_mut());
         }
     }
 }
@@ -605,19 +622,102 @@ fn for_each_bit(words: usize, mask: impl Fn(usize) -> u64, mut f: impl FnMut(usi
     }
 }
 
-/// Pushes onto `out` the crossing parameters of the edges between node rows `a` and `b`
-/// (where their bits differ), from values `lo` to values `hi` (by `i`); returns how many.
+/// The world position of the crossing at parameter `t` on the edge along axis `A` from node
+/// `(i, j, k)`.
+#[inline(always)]
+fn crossing<const A: usize>(frame: &Frame, i: usize, j: usize, k: usize, t: f32) -> [f32; 3] {
+    let (id, jd, kd, td) = (i as f64, j as f64, k as f64, t as f64);
+    if frame.aligned {
+        // One product per coordinate: the same numbers as the full transform, whose other
+        // terms are zero.
+        let (o, s) = (frame.origin, frame.scale);
+        match A {
+            0 => [
+                (o.x + s.x * (id + td)) as f32,
+                (o.y + s.y * jd) as f32,
+                (o.z + s.z * kd) as f32,
+            ],
+            1 => [
+                (o.x + s.x * id) as f32,
+                (o.y + s.y * (jd + td)) as f32,
+                (o.z + s.z * kd) as f32,
+            ],
+            _ => [
+                (o.x + s.x * id) as f32,
+                (o.y + s.y * jd) as f32,
+                (o.z + s.z * (kd + td)) as f32,
+            ],
+        }
+    } else {
+        let mut p = DVec3::new(id, jd, kd);
+        p[A] += td;
+        frame.world(p)
+    }
+}
+
+/// What the classifying pass needs to place the vertices it finds.
+struct Placer<'a, N: Nodes> {
+    nodes: &'a N,
+    frame: &'a Frame,
+    /// The normals' map from index space to world space, when normals are wanted.
+    normals: Option<&'a DMat3>,
+}
+
+impl<N: Nodes> Placer<'_, N> {
+    /// Pushes onto `v` the vertex at parameter `t` on the edge along axis `A` from node
+    /// `(i, j, k)` (its parameter, where `v` is not direct).
+    #[inline(always)]
+    fn push<const A: usize>(&self, v: &mut GroupVertices, i: usize, j: usize, k: usize, t: f32) {
+        if !v.direct {
+            v.ts.push(t);
+            return;
+        }
+        v.pos.push(crossing::<A>(self.frame, i, j, k, t));
+        if self.normals.is_some() {
+            v.nrm.push(self.normal::<A>(i, j, k, t));
+        }
+    }
+
+    /// The normal at parameter `t` on the edge along axis `A` from node `(i, j, k)`.
+    #[inline(always)]
+    fn normal<const A: usize>(&self, i: usize, j: usize, k: usize, t: f32) -> [f32; 3] {
+        let lo = [i, j, k];
+        let mut hi = lo;
+        hi[A] += 1;
+        let map = self.normals.unwrap_or(&DMat3::IDENTITY);
+        grid_normal(self.nodes, map, lo, hi, t).to_array()
+    }
+
+    /// Pushes onto `v` the vertices of the edges along axis `A` (1 or 2) from node row `a`,
+    /// row `(j, k)`, to node row `b`, where their bits differ, with values `lo` and `hi`
+    /// (by `i`).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn push_between<const A: usize>(
+        &self,
+        v: &mut GroupVertices,
+        a: &[u64],
+        b: &[u64],
+        j: usize,
+        k: usize,
+        lo: impl Fn(usize) -> f32,
+        hi: impl Fn(usize) -> f32,
+    ) {
+        for_each_bit(
+            a.len(),
+            |w| a[w] ^ b[w],
+            |i| self.push::<A>(v, i, j, k, param(lo(i), hi(i))),
+        );
+    }
+}
+
+/// How many of the edges across x between node rows `a` and `b` at the row's two ends
+/// (`i = 0` and `i = nx - 1`) are crossed: those of their vertices that lie on the grid's
+/// outer faces when the rows are not on one.
 #[inline]
-fn push_between(
-    a: &[u64],
-    b: &[u64],
-    lo: impl Fn(usize) -> f32,
-    hi: impl Fn(usize) -> f32,
-    out: &mut Vec<f32>,
-) -> u32 {
-    let n0 = out.len();
-    for_each_bit(a.len(), |w| a[w] ^ b[w], |i| out.push(param(lo(i), hi(i))));
-    (out.len() - n0) as u32
+fn ends_crossed(a: &[u64], b: &[u64], nx: usize) -> u64 {
+    let bit = |i: usize| ((a[i / 64] ^ b[i / 64]) >> (i % 64)) & 1;
+    bit(0) + if nx > 1 { bit(nx - 1) } else { 0 }
 }
 
 /// The x-edge crossings of a node row's word `w` (edges past the row's last node clear).
@@ -643,6 +743,8 @@ struct SlabCount {
     extra: u64,
     cells: u64,
     rows_vertices: u64,
+    /// Vertices on the grid's outer faces.
+    boundary: u64,
 }
 
 /// The corner values of cell `(i, j, k)`, in [`crate::grid::CORNERS`] order.
@@ -716,6 +818,12 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     let [nx, ny, nz] = dims;
     let flip = frame.axes.determinant() < 0.0;
     let normal_map = frame.axes.inverse().transpose();
+    let with_normals = matches!(opts.normals, NormalMode::Gradient | NormalMode::Grid);
+    let place = Placer {
+        nodes,
+        frame,
+        normals: with_normals.then_some(&normal_map),
+    };
     let rule = match opts.method {
         Method::Mc33 => CellRule::Mc33,
         Method::Classic => CellRule::Classic,
@@ -738,18 +846,19 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
             .is_some_and(|c| c.load(Ordering::Relaxed))
     };
 
-    // Pass 1: classify, and take the crossing parameter of every crossed edge while its
-    // samples are in cache (x and y edges from the row just read and the one before, z edges
-    // from the row one layer back); count the cells of each cell row once its node rows are
-    // classified. Each slab also classifies the next slab's first layer (into scratch) for
-    // its top z edges and cells.
+    // Pass 1: classify, and place the vertex of every crossed edge while its samples are in
+    // cache (x and y edges from the row just read and the one before, z edges from the row
+    // one layer back); count the cells of each cell row once its node rows are classified.
+    // Each slab also classifies the next slab's first layer (into scratch) for its top z
+    // edges and cells. A slab's edge vertices are numbered in the order they are found: per
+    // node row just read, its x edges', the y edges' of the row before, the z edges' of the
+    // row one layer back; each node row's edges along each axis in one run, in order of `i`.
     let sample_ns = AtomicU64::new(0);
     let bad = AtomicBool::new(false);
     let mut state = crate::mem::zeroed::<u8>(nrows);
     let mut offsets = crate::mem::zeroed::<u32>(nrows);
-    // Crossed edges starting on each node row, per axis; made the first vertex of the row's
-    // edges along each axis after pass 1 (a row's x edges come first, then its y edges, then
-    // its z edges).
+    // Per node row and axis: where the run of its edges' vertices starts, counted from its
+    // slab's first vertex (made the vertex number after pass 1).
     let mut starts = crate::mem::zeroed::<[u32; 3]>(nrows);
     let slab_rows = ny * SLAB;
     let full_last = if nx % 64 == 0 {
@@ -774,39 +883,54 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     let found = AtomicU64::new(0);
     let too_large = AtomicBool::new(false);
     let done = AtomicU64::new(0);
-    // Slabs are taken in groups (a few per thread) that keep their crossing parameters in
-    // one array each: a few large arrays, given back to the system when freed, rather than
-    // many small ones that stay in the process's heap (and in its resident memory) while the
-    // mesh is written. The parameters do not depend on the grouping.
-    let group = nslabs
-        .div_ceil(4 * rayon::current_num_threads().max(1))
-        .max(1);
+    // Slabs are taken in groups (one on one thread, else a few per thread). The first places
+    // its vertices straight into the mesh's arrays (kept in place, their memory used again);
+    // the others keep their crossing parameters in one array each (a few large arrays, given
+    // back to the system when freed, rather than many small ones that stay in the process's
+    // heap while the mesh is written), for the vertex pass. The mesh does not depend on the
+    // grouping.
+    let threads = rayon::current_num_threads().max(1);
+    let group = if threads == 1 {
+        nslabs
+    } else {
+        nslabs.div_ceil(4 * threads)
+    }
+    .max(1);
     let group_rows = slab_rows * group;
-    type SlabOut = (Vec<u64>, SlabCount, [usize; 3]);
-    let pass1: Vec<(Vec<SlabOut>, SlabEdges)> = state
+    let ngroups = nslabs.div_ceil(group);
+    let mut verts: Vec<GroupVertices> = (0..ngroups)
+        .map(|g| GroupVertices {
+            direct: g == 0,
+            ..Default::default()
+        })
+        .collect();
+    mesh.positions.clear();
+    mesh.normals.clear();
+    std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
+    std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
+    type SlabOut = (Vec<u64>, SlabCount);
+    let pass1: Vec<Vec<SlabOut>> = state
         .par_chunks_mut(group_rows)
         .zip(offsets.par_chunks_mut(group_rows))
         .zip(starts.par_chunks_mut(group_rows))
+        .zip(verts.par_iter_mut())
         .enumerate()
-        .map(|(g, ((gst, goff), gcnt))| {
-            let mut e = SlabEdges::default();
-            let slabs: Vec<SlabOut> = gst
-                .chunks_mut(slab_rows)
+        .map(|(g, (((gst, goff), gstart), v))| {
+            gst.chunks_mut(slab_rows)
                 .zip(goff.chunks_mut(slab_rows))
-                .zip(gcnt.chunks_mut(slab_rows))
+                .zip(gstart.chunks_mut(slab_rows))
                 .enumerate()
-                .map(|(q, ((st, off), cnt))| {
+                .map(|(q, ((st, off), start))| {
                     let s = g * group + q;
                     let t0 = Instant::now();
                     let mut mixed: Vec<u64> = Vec::new();
                     let mut sc = SlabCount::default();
-                    let ends = |e: &SlabEdges| [e.xs.len(), e.ys.len(), e.zs.len()];
-                    // Parameters held by earlier slabs of the group, and of this slab's reported.
-                    let before = e.xs.len() + e.ys.len() + e.zs.len();
+                    // Vertices of earlier slabs of the group, and of this slab's reported.
+                    let before = v.len();
                     let mut reported = 0u64;
-                    let mut advised = [0usize; 3];
+                    let mut advised = [0usize; 2];
                     if cancelled() {
-                        return (mixed, sc, ends(&e));
+                        return (mixed, sc);
                     }
                     let k0 = s * SLAB;
                     let k1 = (k0 + SLAB).min(nz);
@@ -819,13 +943,13 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                     CELL.with(|cell| {
                         let mut cell = cell.borrow_mut();
                         for k in k0..k1 + top {
-                            // Stop once the vertices found so far (parameter, position, normal) would
+                            // Stop once the vertices found so far (position and normal) would
                             // outgrow the memory limit.
-                            let held = e.xs.len() + e.ys.len() + e.zs.len() - before;
+                            let held = v.len() - before;
                             let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
                                 + (held as u64 - reported);
                             reported = held as u64;
-                            if total.saturating_mul(28) > opts.memory_limit
+                            if total.saturating_mul(24) > opts.memory_limit
                                 || too_large.load(Ordering::Relaxed)
                             {
                                 too_large.store(true, Ordering::Relaxed);
@@ -835,7 +959,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                 // Another slab found a value that cannot be meshed.
                                 break;
                             }
-                            e.advise_grown(&mut advised);
+                            v.advise_grown(&mut advised);
                             for j in 0..ny {
                                 if !nodes.classify(j, k, &mut cur) {
                                     // The extraction fails; cells must not see the value.
@@ -859,40 +983,74 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                         uniform(st[rr])
                                     }
                                 };
+                                // Vertices on the grid's outer faces: all those of a row
+                                // lying on one (seen across the edges' axis), else those on
+                                // edges at the row's two ends (none for x edges).
+                                let on_j = j == 0 || j + 1 == ny;
+                                let on_k = k == 0 || k + 1 == nz;
+                                let here_at = |v: &GroupVertices| (v.len() - before) as u32;
                                 if k < k1 {
                                     // x edges of this row.
                                     let here = nodes.row_rel(j, k);
+                                    start[r][0] = here_at(v);
                                     if cs == 2 {
-                                        let n0 = e.xs.len();
                                         for_each_bit(
                                             words,
                                             |w| x_edge_word(&cur, w, nx),
                                             |i| {
-                                                e.xs.push(param(here(i), here(i + 1)));
+                                                let t = param(here(i), here(i + 1));
+                                                place.push::<0>(v, i, j, k, t);
                                             },
                                         );
-                                        cnt[r][0] = (e.xs.len() - n0) as u32;
+                                        if on_j || on_k {
+                                            sc.boundary += (here_at(v) - start[r][0]) as u64;
+                                        }
                                     }
                                     // y edges of the row before.
-                                    if j > 0 && (cs == 2 || st[r - 1] != cs) {
-                                        let back = nodes.row_rel(j - 1, k);
-                                        cnt[r - 1][1] = push_between(
-                                            stored(r - 1),
-                                            &cur,
-                                            back,
-                                            &here,
-                                            &mut e.ys,
-                                        );
+                                    if j > 0 {
+                                        start[r - 1][1] = here_at(v);
+                                        if cs == 2 || st[r - 1] != cs {
+                                            let back = nodes.row_rel(j - 1, k);
+                                            let lower = stored(r - 1);
+                                            place.push_between::<1>(
+                                                v,
+                                                lower,
+                                                &cur,
+                                                j - 1,
+                                                k,
+                                                back,
+                                                &here,
+                                            );
+                                            sc.boundary += if on_k {
+                                                (here_at(v) - start[r - 1][1]) as u64
+                                            } else {
+                                                ends_crossed(lower, &cur, nx)
+                                            };
+                                        }
                                     }
                                 }
                                 // z edges of the row one layer back.
                                 if k > k0 {
                                     let rb = r - ny;
+                                    start[rb][2] = here_at(v);
                                     if cs == 2 || st[rb] != cs {
-                                        let (lower, here) =
+                                        let (back, here) =
                                             (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
-                                        cnt[rb][2] =
-                                            push_between(stored(rb), &cur, lower, here, &mut e.zs);
+                                        let lower = stored(rb);
+                                        place.push_between::<2>(
+                                            v,
+                                            lower,
+                                            &cur,
+                                            j,
+                                            k - 1,
+                                            back,
+                                            here,
+                                        );
+                                        sc.boundary += if on_j {
+                                            (here_at(v) - start[rb][2]) as u64
+                                        } else {
+                                            ends_crossed(lower, &cur, nx)
+                                        };
                                     }
                                 }
                                 // Triangles and added vertices of cell row (j - 1, k - 1), whose four
@@ -919,34 +1077,23 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             }
                         }
                     });
-                    sc.rows_vertices = cnt.iter().flatten().map(|&c| c as u64).sum();
+                    sc.rows_vertices = (v.len() - before) as u64;
                     mixed.shrink_to_fit();
                     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if let Some(p) = &opts.progress {
                         p(d, 2 * nslabs as u64);
                     }
                     sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                    (mixed, sc, ends(&e))
+                    (mixed, sc)
                 })
-                .collect();
-            (slabs, e)
+                .collect()
         })
         .collect();
-    let mut slab_bits = Vec::with_capacity(nslabs);
-    let mut slab_counts = Vec::with_capacity(nslabs);
-    // Per slab: its group and the ranges of its parameters there.
-    let mut slab_edges = Vec::with_capacity(nslabs);
-    let mut groups = Vec::with_capacity(pass1.len());
-    for (g, (slabs, e)) in pass1.into_iter().enumerate() {
-        let mut start = [0usize; 3];
-        for (b, c, end) in slabs {
-            slab_bits.push(b);
-            slab_counts.push(c);
-            slab_edges.push((g, start, end));
-            start = end;
-        }
-        groups.push(e);
-    }
+    let (slab_bits, slab_counts): (Vec<Vec<u64>>, Vec<SlabCount>) =
+        pass1.into_iter().flatten().unzip();
+    // The mesh's arrays are given back whatever happens next.
+    std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
+    std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
     if bad.load(Ordering::Relaxed) {
         return Err(DenseError::BadValue);
     }
@@ -974,9 +1121,6 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     };
 
     let poly_ns = AtomicU64::new(0);
-    if cancelled() {
-        return Err(ExtractError::Cancelled.into());
-    }
     let edge_vertices: u64 = slab_counts.iter().map(|s| s.rows_vertices).sum();
     let extra_vertices: u64 = slab_counts.iter().map(|s| s.extra).sum();
     let triangles: u64 = slab_counts.iter().map(|s| s.tris).sum();
@@ -984,7 +1128,6 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     if vertices > u32::MAX as u64 {
         return Err(ExtractError::TooManyVertices(vertices).into());
     }
-    let with_normals = matches!(opts.normals, NormalMode::Gradient | NormalMode::Grid);
     let per_vertex = if opts.normals == NormalMode::None {
         12
     } else {
@@ -998,27 +1141,38 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
         }
         .into());
     }
-    // The first vertex of each node row's edges along each axis.
-    let mut acc = 0u32;
-    for b in starts.iter_mut().flatten() {
-        let c = *b;
-        *b = acc;
-        acc += c;
-    }
-
-    // Pass 2: generate, each slab into its own parts of the mesh's arrays (written in place,
-    // their capacity kept, not cleared first). Positions: every slab's edge vertices, then
-    // every slab's added vertices; normals (when wanted) the same, those of the added
-    // vertices left zero here.
-    let per_slab = |f: fn(&SlabCount) -> u64| slab_counts.iter().map(move |c| f(c) as usize);
-    let pos_sizes: Vec<usize> = per_slab(|c| c.rows_vertices)
-        .chain(per_slab(|c| c.extra))
+    // Vertex numbers: each slab's runs moved by the vertices of the slabs before it.
+    let slab_first: Vec<u32> = slab_counts
+        .iter()
+        .scan(0u32, |acc, c| {
+            let b = *acc;
+            *acc += c.rows_vertices as u32;
+            Some(b)
+        })
         .collect();
+    starts
+        .par_chunks_mut(slab_rows)
+        .zip(&slab_first)
+        .for_each(|(rows, &first)| {
+            for s in rows.iter_mut().flatten() {
+                *s += first;
+            }
+        });
+
+    // Pass 2: after the first group's vertices (in place in the mesh's arrays, their
+    // capacity kept), the other groups' vertices, slab by slab, from their crossing
+    // parameters; then every slab's added vertices; triangles into parts of the mesh's array
+    // (written in place, not cleared first). Normals (when wanted) the same, those of the
+    // added vertices left zero here.
+    let per_slab = |f: fn(&SlabCount) -> u64| slab_counts.iter().map(move |c| f(c) as usize);
+    let first_slabs = group.min(nslabs);
+    let pos_sizes: Vec<usize> = per_slab(|c| c.rows_vertices).skip(first_slabs).collect();
     let nrm_sizes: Vec<usize> = if with_normals {
         pos_sizes.clone()
     } else {
-        vec![0; 2 * nslabs]
+        vec![0; pos_sizes.len()]
     };
+    let extra_sizes: Vec<usize> = per_slab(|c| c.extra).collect();
     let tri_sizes: Vec<usize> = per_slab(|c| c.tris).collect();
     let xbases: Vec<u32> = per_slab(|c| c.extra)
         .scan(edge_vertices as u32, |x, n| {
@@ -1027,87 +1181,74 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
             Some(b)
         })
         .collect();
-    // Each slab holds its group's crossing parameters; the last one done frees them, so
-    // that they are gone before most of the triangles are written.
-    let groups: Vec<Arc<SlabEdges>> = groups.into_iter().map(Arc::new).collect();
-    let slab_ts: Vec<(Arc<SlabEdges>, [usize; 3], [usize; 3])> = slab_edges
-        .iter()
-        .map(|&(g, start, end)| (Arc::clone(&groups[g]), start, end))
-        .collect();
-    drop(groups);
+    // Per slab of the later groups: its crossing parameters.
+    let mut slab_ts: Vec<&[f32]> = Vec::with_capacity(nslabs - first_slabs);
+    for (g, v) in verts.iter().enumerate().skip(1) {
+        let mut rest = &v.ts[..];
+        for c in &slab_counts[g * group..((g + 1) * group).min(nslabs)] {
+            let (here, after) = rest.split_at(c.rows_vertices as usize);
+            slab_ts.push(here);
+            rest = after;
+        }
+    }
+    let crossings: u64 = slab_counts.iter().map(|c| c.boundary).sum();
     let mut normals = std::mem::take(&mut mesh.normals);
-    let crossings = crate::mem::fill_in_parts(&mut mesh.positions, &pos_sizes, |mut epos| {
-        let xpos = epos.split_off(nslabs);
-        crate::mem::fill_in_parts(&mut normals, &nrm_sizes, |mut enrm| {
-            // (The added vertices' normals, left unwritten: zero.)
-            let _xnrm = enrm.split_off(nslabs);
-            crate::mem::fill_in_parts(&mut mesh.triangles, &tri_sizes, |tri| {
-                // Vertices first.
-                let crossings: u64 = epos
-                    .into_par_iter()
-                    .zip(enrm)
-                    .zip(slab_ts)
-                    .enumerate()
-                    .map(|(s, ((mut epos, mut enrm), (e, start, end)))| {
-                        if cancelled() {
-                            return 0;
-                        }
-                        let ts = [
-                            &e.xs[start[0]..end[0]],
-                            &e.ys[start[1]..end[1]],
-                            &e.zs[start[2]..end[2]],
-                        ];
-                        let t0 = Instant::now();
-                        // This slab's part of the mesh mapped in one call per array (the
-                        // triangles' below), not a trap per page.
-                        epos.prefault();
-                        enrm.prefault();
-                        let k0 = s * SLAB;
-                        let k1 = (k0 + SLAB).min(nz);
-                        let first_vertex = starts[k0 * ny][0];
-                        let boundary = slab_vertices(
-                            &ctx,
-                            frame,
-                            &normal_map,
-                            k0..k1,
-                            edge_vertices as u32,
-                            &mut epos,
-                            &mut enrm,
-                            first_vertex,
-                            &starts,
-                            ts,
-                        );
-                        debug_assert_eq!(epos.written(), epos.len());
-                        poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                        boundary
-                    })
-                    .sum();
-                xpos.into_par_iter()
-                    .zip(tri)
-                    .zip(&xbases)
-                    .enumerate()
-                    .for_each(|(s, ((mut xpos, mut tri), &xbase))| {
-                        if cancelled() {
-                            return;
-                        }
-                        let t0 = Instant::now();
-                        let k0 = s * SLAB;
-                        let k1 = (k0 + SLAB).min(nz);
-                        tri.prefault();
-                        let (tri, xpos) = (&mut tri, &mut xpos);
-                        if flip {
-                            slab_cells::<true, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
-                        } else {
-                            slab_cells::<false, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
-                        }
-                        poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        if let Some(p) = &opts.progress {
-                            p(d, 2 * nslabs as u64);
-                        }
-                    });
-                crossings
-            })
+    // The later groups' vertices first.
+    crate::mem::fill_in_parts_after(&mut mesh.positions, &pos_sizes, |epos| {
+        crate::mem::fill_in_parts_after(&mut normals, &nrm_sizes, |enrm| {
+            epos.into_par_iter()
+                .zip(enrm)
+                .zip(slab_ts)
+                .enumerate()
+                .for_each(|(q, ((mut epos, mut enrm), ts))| {
+                    if cancelled() {
+                        return;
+                    }
+                    let t0 = Instant::now();
+                    // This slab's part of the mesh mapped in one call per array (the
+                    // triangles' below), not a trap per page.
+                    epos.prefault();
+                    enrm.prefault();
+                    let k0 = (first_slabs + q) * SLAB;
+                    let k1 = (k0 + SLAB).min(nz);
+                    slab_vertices(&ctx, &place, k0..k1, &mut epos, &mut enrm, ts);
+                    debug_assert_eq!(epos.written(), epos.len());
+                    poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                })
+        })
+    });
+    // (The parameters are gone before the triangles are written.)
+    drop(verts);
+    if with_normals {
+        // The added vertices' normals, zero here.
+        normals.resize(normals.len() + extra_vertices as usize, [0.0; 3]);
+    }
+    crate::mem::fill_in_parts_after(&mut mesh.positions, &extra_sizes, |xpos| {
+        crate::mem::fill_in_parts(&mut mesh.triangles, &tri_sizes, |tri| {
+            xpos.into_par_iter()
+                .zip(tri)
+                .zip(&xbases)
+                .enumerate()
+                .for_each(|(s, ((mut xpos, mut tri), &xbase))| {
+                    if cancelled() {
+                        return;
+                    }
+                    let t0 = Instant::now();
+                    let k0 = s * SLAB;
+                    let k1 = (k0 + SLAB).min(nz);
+                    tri.prefault();
+                    let (tri, xpos) = (&mut tri, &mut xpos);
+                    if flip {
+                        slab_cells::<true, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
+                    } else {
+                        slab_cells::<false, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
+                    }
+                    poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                    if let Some(p) = &opts.progress {
+                        p(d, 2 * nslabs as u64);
+                    }
+                });
         })
     });
     if cancelled() {
@@ -1137,196 +1278,109 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     Ok(stats)
 }
 
-/// Writes the vertices of the crossed edges starting on the node rows of layers `layers`;
-/// returns how many lie on the grid's outer faces.
-#[allow(clippy::too_many_arguments)]
+/// Writes the edge vertices of slab layers `layers` into `pos` (and `nrm` when not empty)
+/// from their crossing parameters `ts`, in the order the classifying pass found them (see
+/// [`extract_nodes_into`]).
 fn slab_vertices<N: Nodes>(
     ctx: &Ctx<'_, N>,
-    frame: &Frame,
-    normal_map: &DMat3,
+    place: &Placer<'_, N>,
     layers: std::ops::Range<usize>,
-    edge_vertices: u32,
     pos: &mut Part<'_, [f32; 3]>,
     nrm: &mut Part<'_, [f32; 3]>,
-    first_vertex: u32,
-    starts: &[[u32; 3]],
-    ts: [&[f32]; 3],
-) -> u64 {
-    let [_, ny, nz] = ctx.dims;
-    let mut boundary = 0u64;
-    let mut taken = [0usize; 3];
-    for k in layers {
+    ts: &[f32],
+) {
+    let [nx, ny, nz] = ctx.dims;
+    let (k0, k1) = (layers.start, layers.end);
+    let top = (k1 < nz) as usize;
+    let state = |j: usize, k: usize| ctx.state[j + ny * k];
+    let mut at = 0;
+    for k in k0..k1 + top {
         for j in 0..ny {
-            let r = j + ny * k;
-            let end = starts.get(r + 1).map_or(edge_vertices, |s| s[0]);
-            if end == starts[r][0] {
-                continue;
-            }
-            let mut at = (starts[r][0] - first_vertex) as usize;
+            let cs = state(j, k);
             let b = ctx.row(j, k);
-            for axis in 0..3 {
-                if (axis == 1 && j + 1 == ny) || (axis == 2 && k + 1 == nz) {
-                    continue;
+            if k < k1 {
+                if cs == 2 {
+                    at += run_vertices::<0, N>(
+                        place,
+                        j,
+                        k,
+                        |w| x_edge_word(b, w, nx),
+                        pos,
+                        nrm,
+                        ts,
+                        at,
+                    );
                 }
-                let other = match axis {
-                    0 => None,
-                    1 => Some(ctx.row(j + 1, k)),
-                    _ => Some(ctx.row(j, k + 1)),
-                };
-                let on_face_row = match axis {
-                    0 => j == 0 || j + 1 == ny || k == 0 || k + 1 == nz,
-                    1 => k == 0 || k + 1 == nz,
-                    _ => j == 0 || j + 1 == ny,
-                };
-                let mask = |w: usize| match other {
-                    None => ctx.x_edges(b, w),
-                    Some(o) => b[w] ^ o[w],
-                };
-                let row = EdgeRow {
-                    j,
-                    k,
-                    ts: &ts[axis][taken[axis]..],
-                    on_face_row,
-                };
-                let nm = normal_map;
-                let (n, on_faces) = match axis {
-                    0 => row_vertices::<0, N>(ctx, frame, nm, &row, mask, pos, nrm, at),
-                    1 => row_vertices::<1, N>(ctx, frame, nm, &row, mask, pos, nrm, at),
-                    _ => row_vertices::<2, N>(ctx, frame, nm, &row, mask, pos, nrm, at),
-                };
-                taken[axis] += n;
-                at += n;
-                boundary += on_faces;
+                if j > 0 && (cs == 2 || state(j - 1, k) != cs) {
+                    let a = ctx.row(j - 1, k);
+                    at += run_vertices::<1, N>(place, j - 1, k, |w| a[w] ^ b[w], pos, nrm, ts, at);
+                }
+            }
+            if k > k0 && (cs == 2 || state(j, k - 1) != cs) {
+                let a = ctx.row(j, k - 1);
+                at += run_vertices::<2, N>(place, j, k - 1, |w| a[w] ^ b[w], pos, nrm, ts, at);
             }
         }
     }
-    boundary
+    debug_assert_eq!(at, ts.len());
 }
 
-/// The crossed edges along one axis that start on node row `(j, k)`.
-struct EdgeRow<'a> {
-    j: usize,
-    k: usize,
-    /// Their crossing parameters, in order (and maybe more after them).
-    ts: &'a [f32],
-    /// Whether the row's edges along this axis lie on the grid's outer faces (the row is on
-    /// one of them, seen across the axis).
-    on_face_row: bool,
-}
-
-/// Writes the vertices of the edges along axis `A` of `row` whose word `w` is `mask(w)`
-/// into `pos` (and `nrm` when not empty) from slot `at` on; returns how many, and how many
-/// of them lie on the grid's outer faces.
+/// Writes the vertices of the crossed edges along axis `A` from node row `(j, k)`, whose
+/// word `w` is `mask(w)`, from slot `at` on (their parameters from `ts[at]` on); returns
+/// how many.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn row_vertices<const A: usize, N: Nodes>(
-    ctx: &Ctx<'_, N>,
-    frame: &Frame,
-    normal_map: &DMat3,
-    row: &EdgeRow<'_>,
+fn run_vertices<const A: usize, N: Nodes>(
+    place: &Placer<'_, N>,
+    j: usize,
+    k: usize,
     mask: impl Fn(usize) -> u64,
     pos: &mut Part<'_, [f32; 3]>,
     nrm: &mut Part<'_, [f32; 3]>,
+    ts: &[f32],
     at: usize,
-) -> (usize, u64) {
-    let nx = ctx.dims[0];
-    let (j, k) = (row.j, row.k);
-    let o = frame.origin;
-    let s = frame.scale;
-    let yj = (o.y + s.y * j as f64) as f32;
-    let zk = (o.z + s.z * k as f64) as f32;
+) -> usize {
+    let words = place.nodes.dims()[0].div_ceil(64);
     let mut n = 0;
-    let mut on_faces = 0u64;
-    for w in 0..ctx.words {
-        let bits = mask(w);
+    for w in 0..words {
+        let mut bits = mask(w);
         if bits == 0 {
             continue;
         }
         let c = bits.count_ones() as usize;
-        let ts = &row.ts[n..n + c];
+        let ts = &ts[at + n..at + n + c];
         let first = w * 64;
-        // Each crossed edge's node `i`, in order.
-        let nodes = BitNodes { bits, first };
-        if frame.aligned {
-            // One product per coordinate: the same numbers as the full transform, whose
-            // other terms are zero.
-            let mut nodes = nodes;
-            pos.set_run(at + n, c, |q| {
-                let (td, id) = (ts[q] as f64, nodes.next().unwrap_or(0) as f64);
-                match A {
-                    0 => [(o.x + s.x * (id + td)) as f32, yj, zk],
-                    1 => [
-                        (o.x + s.x * id) as f32,
-                        (o.y + s.y * (j as f64 + td)) as f32,
-                        zk,
-                    ],
-                    _ => [
-                        (o.x + s.x * id) as f32,
-                        yj,
-                        (o.z + s.z * (k as f64 + td)) as f32,
-                    ],
-                }
-            });
-        } else {
-            for (q, (&t, i)) in (at + n..).zip(ts.iter().zip(nodes)) {
-                let mut p = DVec3::new(i as f64, j as f64, k as f64);
-                p[A] += t as f64;
-                pos.set(q, frame.world(p));
-            }
-        }
+        let mut q = 0;
+        pos.set_run(at + n, c, |_| {
+            let i = first + bits.trailing_zeros() as usize;
+            bits &= bits.wrapping_sub(1);
+            let p = crossing::<A>(place.frame, i, j, k, ts[q]);
+            q += 1;
+            p
+        });
         if nrm.len() > 0 {
-            for (q, (&t, i)) in (at + n..).zip(ts.iter().zip(nodes)) {
-                let lo = [i, j, k];
-                let mut hi = lo;
-                hi[A] += 1;
-                nrm.set(q, grid_normal(ctx, normal_map, lo, hi, t).to_array());
-            }
+            let mut bits = mask(w);
+            nrm.set_run(at + n, c, |q| {
+                let i = first + bits.trailing_zeros() as usize;
+                bits &= bits.wrapping_sub(1);
+                place.normal::<A>(i, j, k, ts[q])
+            });
         }
-        on_faces += if row.on_face_row {
-            c as u64
-        } else if A != 0 {
-            // Edges across x at the row's two ends.
-            let at =
-                |i: usize| (i.wrapping_sub(first) < 64 && (bits >> (i - first)) & 1 == 1) as u64;
-            at(0) + if nx > 1 { at(nx - 1) } else { 0 }
-        } else {
-            0
-        };
         n += c;
     }
-    (n, on_faces)
-}
-
-/// The set bits of one word of a row as node numbers (`first` plus the bit), in order.
-#[derive(Clone, Copy)]
-struct BitNodes {
-    bits: u64,
-    first: usize,
-}
-
-impl Iterator for BitNodes {
-    type Item = usize;
-    #[inline]
-    fn next(&mut self) -> Option<usize> {
-        if self.bits == 0 {
-            return None;
-        }
-        let i = self.first + self.bits.trailing_zeros() as usize;
-        self.bits &= self.bits - 1;
-        Some(i)
-    }
+    n
 }
 
 /// Central differences at nodes `lo` and `hi`, interpolated at `t` and taken to world
 /// space by `normal_map` (zero where they vanish).
 fn grid_normal<N: Nodes>(
-    ctx: &Ctx<'_, N>,
+    nodes: &N,
     normal_map: &DMat3,
     lo: [usize; 3],
     hi: [usize; 3],
     t: f32,
 ) -> Vec3 {
-    let d = ctx.dims;
+    let d = nodes.dims();
     let cd = |g: [usize; 3]| {
         let mut v = Vec3::ZERO;
         for a in 0..3 {
@@ -1334,7 +1388,7 @@ fn grid_normal<N: Nodes>(
             let mut m = g;
             p[a] = (g[a] + 1).min(d[a] - 1);
             m[a] = g[a].saturating_sub(1);
-            v[a] = (ctx.nodes.rel(p[0], p[1], p[2]) - ctx.nodes.rel(m[0], m[1], m[2])) * 0.5;
+            v[a] = (nodes.rel(p[0], p[1], p[2]) - nodes.rel(m[0], m[1], m[2])) * 0.5;
         }
         v
     };
@@ -1550,8 +1604,9 @@ mod tests {
     /// The row passes and the brick extractor make the same triangles at the same points,
     /// for both rules, on grids that are and are not multiples of the brick and word sizes,
     /// with ties and with surfaces cut by the grid's boundary.
-    /// Slabs are grouped by the thread count (for their parameter arrays): the mesh is the
-    /// same bytes for any grouping, and the brick extractor's.
+    /// Slabs are grouped by the thread count (the first group placing its vertices in pass 1,
+    /// the others in the vertex pass from their parameters): the mesh, normals and boundary
+    /// count are the same for any grouping, and the surface the brick extractor's.
     #[test]
     fn slab_groups_do_not_change_the_mesh() {
         let mut rng = Rng(11);
@@ -1577,20 +1632,35 @@ mod tests {
             ..Default::default()
         };
         let src = DenseSource::new(grid, &values).unwrap();
-        let meshes: Vec<Mesh> = [1, 2, 3, 5]
-            .into_iter()
-            .map(|threads| {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()
-                    .unwrap();
-                pool.install(|| extract(&src, &opts).unwrap().0)
-            })
-            .collect();
-        assert!(meshes[0].triangles.len() > 1000);
-        for m in &meshes[1..] {
-            assert_eq!(m.positions, meshes[0].positions);
-            assert_eq!(m.triangles, meshes[0].triangles);
+        for normals in [NormalMode::None, NormalMode::Grid] {
+            let opts = ExtractOptions {
+                normals,
+                ..opts.clone()
+            };
+            let runs: Vec<(Mesh, u64)> = [1, 2, 3, 5]
+                .into_iter()
+                .map(|threads| {
+                    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
+                    let run = || extract(&src, &opts).unwrap();
+                    let (m, stats) = pool.build().unwrap().install(run);
+                    (m, stats.boundary_crossings)
+                })
+                .collect();
+            let (first, crossings) = &runs[0];
+            assert!(first.triangles.len() > 1000);
+            assert!(*crossings > 100, "{crossings}");
+            assert_eq!(
+                first.normals.len(),
+                if normals == NormalMode::None {
+                    0
+                } else {
+                    first.positions.len()
+                }
+            );
+            for (m, c) in &runs[1..] {
+                assert_eq!(m, first);
+                assert_eq!(c, crossings);
+            }
         }
         let by_brick = ExtractOptions {
             field_sampling: FieldSampling::Bricks,
@@ -1599,10 +1669,8 @@ mod tests {
         let bricks = extract(&Bricks(DenseSource::new(grid, &values).unwrap()), &by_brick)
             .unwrap()
             .0;
-        assert_eq!(
-            Mesh::triangle_soup(&meshes[0]),
-            Mesh::triangle_soup(&bricks)
-        );
+        let rows = extract(&src, &opts).unwrap().0;
+        assert_eq!(Mesh::triangle_soup(&rows), Mesh::triangle_soup(&bricks));
     }
 
     /// The vector compares give the bits of the scalar ones: ties, signed zeros, infinities,
