@@ -923,7 +923,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                 .map(|(q, ((st, off), start))| {
                     let s = g * group + q;
                     let t0 = Instant::now();
-                    let mut mixed: Vec<u64> = Vec::new();
+                    // Room for every row of the slab at once: no copies as it fills, and the
+                    // pages of rows that are not stored are never touched.
+                    let mut mixed: Vec<u64> = Vec::with_capacity(st.len() * words);
                     let mut sc = SlabCount::default();
                     // Vertices of earlier slabs of the group, and of this slab's reported.
                     let before = v.len();
@@ -1078,7 +1080,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                         }
                     });
                     sc.rows_vertices = (v.len() - before) as u64;
-                    mixed.shrink_to_fit();
+                    // (Not shrunk: the pages of its room never written were never mapped, and
+                    // shrinking could move it into the heap, where freeing it would not give
+                    // its memory back while the triangles are written.)
                     let d = done.fetch_add(1, Ordering::Relaxed) + 1;
                     if let Some(p) = &opts.progress {
                         p(d, 2 * nslabs as u64);
@@ -1108,7 +1112,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     if cancelled() {
         return Err(ExtractError::Cancelled.into());
     }
-    let ctx = Ctx {
+    let mut ctx = Ctx {
         nodes,
         dims,
         words,
@@ -1225,30 +1229,50 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     }
     crate::mem::fill_in_parts_after(&mut mesh.positions, &extra_sizes, |xpos| {
         crate::mem::fill_in_parts(&mut mesh.triangles, &tri_sizes, |tri| {
-            xpos.into_par_iter()
-                .zip(tri)
-                .zip(&xbases)
-                .enumerate()
-                .for_each(|(s, ((mut xpos, mut tri), &xbase))| {
-                    if cancelled() {
-                        return;
-                    }
-                    let t0 = Instant::now();
-                    let k0 = s * SLAB;
-                    let k1 = (k0 + SLAB).min(nz);
-                    tri.prefault();
-                    let (tri, xpos) = (&mut tri, &mut xpos);
-                    if flip {
-                        slab_cells::<true, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
-                    } else {
-                        slab_cells::<false, N>(&ctx, frame, k0..k1, &starts, tri, xpos, xbase);
-                    }
-                    poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    if let Some(p) = &opts.progress {
-                        p(d, 2 * nslabs as u64);
-                    }
-                });
+            // In batches of slabs, in order: a slab's cells read its rows' bits and the next
+            // slab's first layer's, so once a batch is meshed its bits are freed, while the
+            // later triangles are written (the mesh's peak memory without them).
+            let mut jobs = xpos.into_iter().zip(tri).zip(xbases);
+            let batch = 4 * threads;
+            for s0 in (0..nslabs).step_by(batch) {
+                let shared = &ctx;
+                let these: Vec<_> = jobs.by_ref().take(batch).collect();
+                these
+                    .into_par_iter()
+                    .enumerate()
+                    .for_each(|(q, ((mut xpos, mut tri), xbase))| {
+                        if cancelled() {
+                            return;
+                        }
+                        let t0 = Instant::now();
+                        let k0 = (s0 + q) * SLAB;
+                        let k1 = (k0 + SLAB).min(nz);
+                        tri.prefault();
+                        let (tri, xpos) = (&mut tri, &mut xpos);
+                        if flip {
+                            slab_cells::<true, N>(shared, frame, k0..k1, &starts, tri, xpos, xbase);
+                        } else {
+                            slab_cells::<false, N>(
+                                shared,
+                                frame,
+                                k0..k1,
+                                &starts,
+                                tri,
+                                xpos,
+                                xbase,
+                            );
+                        }
+                        poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
+                        if let Some(p) = &opts.progress {
+                            p(d, 2 * nslabs as u64);
+                        }
+                    });
+                let end = (s0 + batch).min(nslabs);
+                for bits in &mut ctx.slab_bits[s0..end] {
+                    *bits = Vec::new();
+                }
+            }
         })
     });
     if cancelled() {
