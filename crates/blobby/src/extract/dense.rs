@@ -673,18 +673,25 @@ impl<N: Nodes> Placer<'_, N> {
             return;
         }
         v.pos.push(crossing::<A>(self.frame, i, j, k, t));
-        if self.normals.is_some() {
-            v.nrm.push(self.normal::<A>(i, j, k, t));
+        if let Some(map) = self.normals {
+            v.nrm.push(self.normal::<A>(map, i, j, k, t));
         }
     }
 
-    /// The normal at parameter `t` on the edge along axis `A` from node `(i, j, k)`.
+    /// The normal at parameter `t` on the edge along axis `A` from node `(i, j, k)`, taken to
+    /// world space by `map`.
     #[inline(always)]
-    fn normal<const A: usize>(&self, i: usize, j: usize, k: usize, t: f32) -> [f32; 3] {
+    fn normal<const A: usize>(
+        &self,
+        map: &DMat3,
+        i: usize,
+        j: usize,
+        k: usize,
+        t: f32,
+    ) -> [f32; 3] {
         let lo = [i, j, k];
         let mut hi = lo;
         hi[A] += 1;
-        let map = self.normals.unwrap_or(&DMat3::IDENTITY);
         grid_normal(self.nodes, map, lo, hi, t).to_array()
     }
 
@@ -1382,12 +1389,12 @@ fn run_vertices<const A: usize, N: Nodes>(
             q += 1;
             p
         });
-        if nrm.len() > 0 {
+        if let (Some(map), true) = (place.normals, nrm.len() > 0) {
             let mut bits = mask(w);
             nrm.set_run(at + n, c, |q| {
                 let i = first + bits.trailing_zeros() as usize;
                 bits &= bits.wrapping_sub(1);
-                place.normal::<A>(i, j, k, ts[q])
+                place.normal::<A>(map, i, j, k, ts[q])
             });
         }
         n += c;
