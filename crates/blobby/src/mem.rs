@@ -160,6 +160,43 @@ pub(crate) fn prefault<T>(v: &mut [T]) {
     let _ = v;
 }
 
+/// Maps a growing vector's memory a window ahead of its end ([`prefault`]), in place of a
+/// trap per 4 KiB page as it is pushed onto: call [`Ahead::keep`] between pushes.
+#[derive(Default)]
+pub(crate) struct Ahead {
+    /// The vector's memory, and how far into it is mapped (elements).
+    at: usize,
+    upto: usize,
+}
+
+impl Ahead {
+    /// Bytes mapped ahead at a time.
+    const WINDOW: usize = 256 << 10;
+
+    /// Maps the next window of `v`'s room (within its capacity) once its end is within one
+    /// window of what is mapped.
+    #[inline]
+    pub(crate) fn keep<T>(&mut self, v: &mut Vec<T>) {
+        let size = std::mem::size_of::<T>().max(1);
+        let window = Self::WINDOW / size;
+        if v.as_ptr() as usize != self.at {
+            // A new allocation: what is past its end is not mapped.
+            self.at = v.as_ptr() as usize;
+            self.upto = v.len();
+        }
+        if v.len() + window <= self.upto {
+            return;
+        }
+        let from = self.upto.max(v.len()) - v.len();
+        let spare = v.spare_capacity_mut();
+        let to = (from + 2 * window).min(spare.len());
+        if from < to {
+            prefault(&mut spare[from..to]);
+        }
+        self.upto = v.len() + to.max(from);
+    }
+}
+
 /// `n` zeros (`T::default()`), their memory mapped in one call ([`prefault`]) before they
 /// are written, where `vec![0; n]` would take pages cleared by the kernel one trap at a time
 /// as they are first written.
@@ -362,6 +399,22 @@ mod tests {
 
     /// `zeroed` gives zeros whatever the memory held before (freed memory used again), large
     /// (mapped ahead) and small.
+    /// Mapping ahead of a growing vector leaves what is pushed as it is, through reallocations
+    /// and from an empty vector on.
+    #[test]
+    fn mapping_ahead_keeps_what_is_pushed() {
+        let mut ahead = super::Ahead::default();
+        let mut v: Vec<[u32; 3]> = Vec::new();
+        for i in 0..300_000u32 {
+            ahead.keep(&mut v);
+            v.push([i, i + 1, i ^ 5]);
+        }
+        assert!(v.iter().enumerate().all(|(i, t)| {
+            let i = i as u32;
+            *t == [i, i + 1, i ^ 5]
+        }));
+    }
+
     #[test]
     fn zeroed_vectors_are_zero() {
         for n in [0usize, 1, 1000, 300_001] {

@@ -7,15 +7,17 @@
 //!    samples are in cache: the first group of slabs places the vertex at once, straight into
 //!    the mesh's array, the other groups (on more threads) keep the parameter for pass 2.
 //!    Where each node row's runs of x, y and z vertices start is recorded, and the triangles
-//!    and added vertices of each cell row are counted once its four node rows are classified.
-//!    Prefix sums give every slab its first vertex and first triangle, so the mesh's arrays
-//!    are sized once, exactly.
+//!    and added vertices of each cell row are counted once its four node rows are classified:
+//!    on one thread they are written there and then, into the mesh's array (the slab's last
+//!    cell layer once its vertices are all placed; added vertices numbered after the edge
+//!    vertices once those are counted). Prefix sums give every slab its first vertex and
+//!    first triangle, so the mesh's arrays are sized once, exactly.
 //! 2. **Generate.** Each slab of the later groups writes its vertices from their parameters
 //!    into its own part of the output (in the order pass 1 found them: per node row read, its
 //!    x edges, the y edges of the row before, the z edges of the row one layer back), then
-//!    every slab its triangles. A cell finds the vertex of each of its edges by rank (its
-//!    row's run start plus the popcount of the crossed edges before it in the row): no map
-//!    from edges to vertices, no merge, no locks.
+//!    every slab its triangles (on more than one thread). A cell finds the vertex of each of
+//!    its edges by rank (its row's run start plus the popcount of the crossed edges before it
+//!    in the row): no map from edges to vertices, no merge, no locks.
 //!
 //! Cells use the same rule as everywhere else ([`super::cell`]): the triangulations that the
 //! faces alone decide are cached by sign configuration and face decisions; the rest (interior
@@ -391,18 +393,6 @@ impl<N: Nodes> Ctx<'_, N> {
         !(s[0] != 2 && s.iter().all(|&x| x == s[0]))
     }
 
-    /// The x-edge crossings of a node row, word `w`.
-    #[inline]
-    fn x_edges(&self, row: &[u64], w: usize) -> u64 {
-        x_edge_word(row, w, self.dims[0])
-    }
-
-    /// The corner values of cell `(i, j, k)`.
-    #[inline]
-    fn corner_values(&self, i: usize, j: usize, k: usize) -> [f32; 8] {
-        corner_values(self.nodes, i, j, k)
-    }
-
     /// The four node rows of cell row `(j, k)`: `(j, k)`, `(j + 1, k)`, `(j, k + 1)`,
     /// `(j + 1, k + 1)`.
     #[inline]
@@ -571,6 +561,13 @@ struct GroupVertices {
     pos: Vec<[f32; 3]>,
     nrm: Vec<[f32; 3]>,
     ts: Vec<f32>,
+    /// Where the group is direct, the triangles and added vertices written in the
+    /// classifying pass (see [`VecOut`]).
+    tris: Vec<[u32; 3]>,
+    xpos: Vec<[f32; 3]>,
+    fix: Vec<usize>,
+    /// Where the growing arrays (positions, normals, triangles) are mapped ahead.
+    ahead: [crate::mem::Ahead; 3],
 }
 
 impl GroupVertices {
@@ -581,6 +578,16 @@ impl GroupVertices {
             self.pos.len()
         } else {
             self.ts.len()
+        }
+    }
+
+    /// Where direct, maps the growing arrays' memory a window ahead of their ends.
+    #[inline]
+    fn map_ahead(&mut self) {
+        if self.direct {
+            self.ahead[0].keep(&mut self.pos);
+            self.ahead[1].keep(&mut self.nrm);
+            self.ahead[2].keep(&mut self.tris);
         }
     }
 
@@ -752,6 +759,9 @@ struct SlabCount {
     rows_vertices: u64,
     /// Vertices on the grid's outer faces.
     boundary: u64,
+    /// The first cell layer whose triangles are left to pass 2 (those before it were
+    /// written in pass 1); `tris` and `extra` count those left.
+    cells_from: usize,
 }
 
 /// The corner values of cell `(i, j, k)`, in [`crate::grid::CORNERS`] order.
@@ -913,8 +923,10 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
         .collect();
     mesh.positions.clear();
     mesh.normals.clear();
+    mesh.triangles.clear();
     std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
     std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
+    std::mem::swap(&mut verts[0].tris, &mut mesh.triangles);
     type SlabOut = (Vec<u64>, SlabCount);
     let pass1: Vec<Vec<SlabOut>> = state
         .par_chunks_mut(group_rows)
@@ -945,6 +957,21 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                     let k1 = (k0 + SLAB).min(nz);
                     // The next slab's first layer is classified too, for this slab's top z edges.
                     let top = (k1 < nz) as usize;
+                    // On one thread (one group, slab after slab) the triangles are written here
+                    // too, those of the slab's last cell layer (which needs the next slab's
+                    // first vertex numbers) once its vertices are all placed. Not on more:
+                    // the first group's triangles would then be moved when the array grows to
+                    // take the others' (measured: 11 % slower on the gyroid, two threads).
+                    let direct = v.direct && ngroups == 1;
+                    let chain = direct && top == 1;
+                    sc.cells_from = if direct { k1 } else { k0 };
+                    // With `chain`, the next slab's first layer: bits and states by row.
+                    let mut top_bits = Vec::new();
+                    let mut top_state = Vec::new();
+                    if chain {
+                        top_bits.resize(ny * words, 0u64);
+                        top_state.resize(ny, 0u8);
+                    }
                     let mut cur = vec![0u64; words];
                     // The row before `cur` in its layer, and its state.
                     let mut prev = vec![0u64; words];
@@ -958,7 +985,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
                                 + (held as u64 - reported);
                             reported = held as u64;
-                            if total.saturating_mul(24) > opts.memory_limit
+                            let tri_bytes = v.tris.len() as u64 * 12;
+                            if total.saturating_mul(24).saturating_add(tri_bytes)
+                                > opts.memory_limit
                                 || too_large.load(Ordering::Relaxed)
                             {
                                 too_large.store(true, Ordering::Relaxed);
@@ -970,6 +999,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             }
                             v.advise_grown(&mut advised);
                             for j in 0..ny {
+                                v.map_ahead();
                                 if !nodes.classify(j, k, &mut cur) {
                                     // The extraction fails; cells must not see the value.
                                     bad.store(true, Ordering::Relaxed);
@@ -983,6 +1013,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                         off[r] = (mixed.len() / words) as u32;
                                         mixed.extend_from_slice(&cur);
                                     }
+                                } else if chain {
+                                    top_bits[j * words..][..words].copy_from_slice(&cur);
+                                    top_state[j] = cs;
                                 }
                                 // The bits of row `rr` of this slab, stored or uniform.
                                 let stored = |rr: usize| -> &[u64] {
@@ -1070,20 +1103,118 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                     if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
                                         let rows =
                                             [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
-                                        count_cells(
-                                            nodes,
-                                            &mut cell,
-                                            rule,
-                                            rows,
-                                            j - 1,
-                                            k - 1,
-                                            &mut sc,
-                                        );
+                                        if direct && k < k1 {
+                                            // All twelve edges' vertices are placed.
+                                            let sbase = stream_bases(
+                                                |j, k| start[(k - k0) * ny + j],
+                                                j - 1,
+                                                k - 1,
+                                                before as u32,
+                                            );
+                                            let mut out = VecOut {
+                                                tris: &mut v.tris,
+                                                xpos: &mut v.xpos,
+                                                fix: &mut v.fix,
+                                            };
+                                            let (c, (j, k)) = (&mut cell, (j - 1, k - 1));
+                                            sc.cells += if flip {
+                                                emit_row::<true, N, _>(
+                                                    nodes, frame, c, rule, rows, sbase, j, k,
+                                                    &mut out,
+                                                )
+                                            } else {
+                                                emit_row::<false, N, _>(
+                                                    nodes, frame, c, rule, rows, sbase, j, k,
+                                                    &mut out,
+                                                )
+                                            };
+                                        } else if !direct {
+                                            count_cells(
+                                                nodes,
+                                                &mut cell,
+                                                rule,
+                                                rows,
+                                                j - 1,
+                                                k - 1,
+                                                &mut sc,
+                                            );
+                                        }
                                     }
                                 }
                                 std::mem::swap(&mut cur, &mut prev);
                                 prev_state = cs;
                             }
+                        }
+                        if !chain
+                            || bad.load(Ordering::Relaxed)
+                            || too_large.load(Ordering::Relaxed)
+                        {
+                            return;
+                        }
+                        // The last cell layer, now that the slab's vertices are all placed:
+                        // the next slab's first layer numbers its x and y edges' vertices
+                        // from here on, per row its x edges' then the y edges' of the row
+                        // before.
+                        let top_row = |j: usize| &top_bits[j * words..][..words];
+                        let mut xs = vec![0u32; ny];
+                        let mut ys = vec![0u32; ny];
+                        let mut at = v.len() as u32;
+                        for j in 0..ny {
+                            xs[j] = at;
+                            let row = top_row(j);
+                            at += (0..words)
+                                .map(|w| x_edge_word(row, w, nx).count_ones())
+                                .sum::<u32>();
+                            if j > 0 {
+                                ys[j - 1] = at;
+                                let lower = top_row(j - 1);
+                                at += (0..words)
+                                    .map(|w| (lower[w] ^ row[w]).count_ones())
+                                    .sum::<u32>();
+                            }
+                        }
+                        let k = k1 - 1;
+                        let mut out = VecOut {
+                            tris: &mut v.tris,
+                            xpos: &mut v.xpos,
+                            fix: &mut v.fix,
+                        };
+                        for j in 0..ny - 1 {
+                            let r0 = (k - k0) * ny + j;
+                            let states = [st[r0], st[r0 + 1], top_state[j], top_state[j + 1]];
+                            if states.iter().all(|&x| x == states[0]) && states[0] != 2 {
+                                continue;
+                            }
+                            let stored = |rr: usize| -> &[u64] {
+                                if st[rr] == 2 {
+                                    &mixed[off[rr] as usize * words..][..words]
+                                } else {
+                                    uniform(st[rr])
+                                }
+                            };
+                            let rows = [stored(r0), stored(r0 + 1), top_row(j), top_row(j + 1)];
+                            let (a, b) = (start[r0], start[r0 + 1]);
+                            let at = before as u32;
+                            let sbase = [
+                                a[0] + at,
+                                b[0] + at,
+                                xs[j],
+                                xs[j + 1],
+                                a[1] + at,
+                                ys[j],
+                                a[2] + at,
+                                b[2] + at,
+                            ];
+                            let c = &mut cell;
+                            sc.cells += if flip {
+                                emit_row::<true, N, _>(
+                                    nodes, frame, c, rule, rows, sbase, j, k, &mut out,
+                                )
+                            } else {
+                                emit_row::<false, N, _>(
+                                    nodes, frame, c, rule, rows, sbase, j, k, &mut out,
+                                )
+                            };
                         }
                     });
                     sc.rows_vertices = (v.len() - before) as u64;
@@ -1105,6 +1236,10 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     // The mesh's arrays are given back whatever happens next.
     std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
     std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
+    std::mem::swap(&mut verts[0].tris, &mut mesh.triangles);
+    // The first group's added vertices, and the triangle corners naming them.
+    let first_extra = std::mem::take(&mut verts[0].xpos);
+    let fix = std::mem::take(&mut verts[0].fix);
     if bad.load(Ordering::Relaxed) {
         return Err(DenseError::BadValue);
     }
@@ -1133,8 +1268,10 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
 
     let poly_ns = AtomicU64::new(0);
     let edge_vertices: u64 = slab_counts.iter().map(|s| s.rows_vertices).sum();
-    let extra_vertices: u64 = slab_counts.iter().map(|s| s.extra).sum();
-    let triangles: u64 = slab_counts.iter().map(|s| s.tris).sum();
+    let extra_vertices: u64 =
+        first_extra.len() as u64 + slab_counts.iter().map(|s| s.extra).sum::<u64>();
+    let triangles: u64 =
+        mesh.triangles.len() as u64 + slab_counts.iter().map(|s| s.tris).sum::<u64>();
     let vertices = edge_vertices + extra_vertices;
     if vertices > u32::MAX as u64 {
         return Err(ExtractError::TooManyVertices(vertices).into());
@@ -1185,12 +1322,19 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     };
     let extra_sizes: Vec<usize> = per_slab(|c| c.extra).collect();
     let tri_sizes: Vec<usize> = per_slab(|c| c.tris).collect();
+    // The added vertices follow the edge vertices: the first group's, then the others' by slab.
+    for &f in &fix {
+        mesh.triangles[f / 3][f % 3] += edge_vertices as u32;
+    }
     let xbases: Vec<u32> = per_slab(|c| c.extra)
-        .scan(edge_vertices as u32, |x, n| {
-            let b = *x;
-            *x += n as u32;
-            Some(b)
-        })
+        .scan(
+            (edge_vertices as usize + first_extra.len()) as u32,
+            |x, n| {
+                let b = *x;
+                *x += n as u32;
+                Some(b)
+            },
+        )
         .collect();
     // Per slab of the later groups: its crossing parameters.
     let mut slab_ts: Vec<&[f32]> = Vec::with_capacity(nslabs - first_slabs);
@@ -1230,12 +1374,14 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     });
     // (The parameters are gone before the triangles are written.)
     drop(verts);
+    mesh.positions.extend_from_slice(&first_extra);
+    drop(first_extra);
     if with_normals {
         // The added vertices' normals, zero here.
         normals.resize(normals.len() + extra_vertices as usize, [0.0; 3]);
     }
     crate::mem::fill_in_parts_after(&mut mesh.positions, &extra_sizes, |xpos| {
-        crate::mem::fill_in_parts(&mut mesh.triangles, &tri_sizes, |tri| {
+        crate::mem::fill_in_parts_after(&mut mesh.triangles, &tri_sizes, |tri| {
             // In batches of slabs, in order: a slab's cells read its rows' bits and the next
             // slab's first layer's, so once a batch is meshed its bits are freed, while the
             // later triangles are written (the mesh's peak memory without them).
@@ -1252,8 +1398,10 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             return;
                         }
                         let t0 = Instant::now();
-                        let k0 = (s0 + q) * SLAB;
-                        let k1 = (k0 + SLAB).min(nz);
+                        // (Empty where pass 1 wrote all the slab's triangles.)
+                        let s = s0 + q;
+                        let k0 = slab_counts[s].cells_from;
+                        let k1 = (s * SLAB + SLAB).min(nz);
                         tri.prefault();
                         let (tri, xpos) = (&mut tri, &mut xpos);
                         if flip {
@@ -1442,6 +1590,239 @@ fn put_tris<const FLIP: bool>(
     });
 }
 
+/// Where the triangles and added vertices of the cells go: parts of the mesh's arrays sized by
+/// the counting pass ([`PartOut`]), or the ends of growing arrays ([`VecOut`]).
+trait CellOut {
+    /// Writes the first `n` triangles of the packed inline triangulation `w` (see
+    /// [`CellPolygons::flat_word`]), each corner as its vertex number in `ids`; `FLIP`
+    /// reverses them.
+    fn packed<const FLIP: bool>(&mut self, n: usize, w: u64, ids: &[u32; IDS]);
+    /// Writes the cell triangles `tris`, each corner as its vertex number in `ids` (the
+    /// added vertices' at 12 on); `FLIP` reverses them.
+    fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]);
+    /// Adds a vertex at world position `p`; returns the number the cell's triangles give it.
+    fn extra(&mut self, p: [f32; 3]) -> u32;
+}
+
+/// A slab's parts of the triangles and of the added vertices, the latter numbered from
+/// `xbase`.
+struct PartOut<'a, 'b, 'c> {
+    tri: &'a mut Part<'b, [u32; 3]>,
+    xpos: &'a mut Part<'c, [f32; 3]>,
+    xbase: u32,
+    /// Triangles and added vertices written.
+    nt: usize,
+    nx: usize,
+}
+
+impl CellOut for PartOut<'_, '_, '_> {
+    #[inline(always)]
+    fn packed<const FLIP: bool>(&mut self, n: usize, w: u64, ids: &[u32; IDS]) {
+        if n <= 4 && self.nt + 4 <= self.tri.len() {
+            // Four triangles whatever the count, without a branch on it: those past the
+            // count are overwritten by the next cells.
+            put_packed::<FLIP>(self.tri, self.nt, 4, w, ids);
+        } else {
+            put_packed::<FLIP>(self.tri, self.nt, n, w, ids);
+        }
+        self.nt += n;
+    }
+
+    #[inline(always)]
+    fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]) {
+        put_tris::<FLIP>(self.tri, self.nt, tris, ids);
+        self.nt += tris.len();
+    }
+
+    #[inline(always)]
+    fn extra(&mut self, p: [f32; 3]) -> u32 {
+        self.xpos.set(self.nx, p);
+        self.nx += 1;
+        self.xbase + (self.nx - 1) as u32
+    }
+}
+
+/// The ends of a group's triangles and added vertices, for the slabs whose triangles are
+/// written in the classifying pass. The added vertices follow every edge vertex, whose count
+/// is not known yet: a triangle corner naming one holds its place among them, and `fix`
+/// the corner (`3 * triangle + corner`), for its number to be moved once it is.
+struct VecOut<'a> {
+    tris: &'a mut Vec<[u32; 3]>,
+    xpos: &'a mut Vec<[f32; 3]>,
+    fix: &'a mut Vec<usize>,
+}
+
+impl CellOut for VecOut<'_> {
+    #[inline(always)]
+    fn packed<const FLIP: bool>(&mut self, n: usize, w: u64, ids: &[u32; IDS]) {
+        let at = self.tris.len();
+        let corners = |t: usize| {
+            let c = w >> (4 + 12 * t);
+            let g = [c, c >> 4, c >> 8].map(|x| ids[(x & 15) as usize]);
+            if FLIP { [g[0], g[2], g[1]] } else { g }
+        };
+        if n <= 4 {
+            // Four triangles whatever the count, the extra ones cut off.
+            self.tris
+                .extend_from_slice(&[corners(0), corners(1), corners(2), corners(3)]);
+            self.tris.truncate(at + n);
+        } else {
+            self.tris.extend((0..n).map(corners));
+        }
+    }
+
+    #[inline(always)]
+    fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]) {
+        for t in tris {
+            let t = if FLIP { [t[0], t[2], t[1]] } else { *t };
+            let at = self.tris.len();
+            for (c, &x) in t.iter().enumerate() {
+                if x as usize % IDS >= 12 {
+                    self.fix.push(3 * at + c);
+                }
+            }
+            self.tris.push(t.map(|x| ids[x as usize % IDS]));
+        }
+    }
+
+    #[inline(always)]
+    fn extra(&mut self, p: [f32; 3]) -> u32 {
+        self.xpos.push(p);
+        (self.xpos.len() - 1) as u32
+    }
+}
+
+/// Writes into `out` the triangles (and added vertices) of the crossed cells of cell row
+/// `(j, k)`, whose four node rows are `rows` (see [`Ctx::cell_rows`]) and the first vertex
+/// of whose eight edge streams (x edges of the four rows, y edges of rows 0 and 2, z edges
+/// of rows 0 and 1) is `sbase`; `FLIP` reverses the triangles. Returns the crossed cells.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
+    nodes: &N,
+    frame: &Frame,
+    cell: &mut CellPolygons,
+    rule: CellRule,
+    rows: [&[u64]; 4],
+    sbase: [u32; 8],
+    j: usize,
+    k: usize,
+    out: &mut O,
+) -> u64 {
+    let nx = nodes.dims()[0];
+    let ncells = nx - 1;
+    let table = row_bits_table(rule, cell);
+    let mut crossed = 0;
+    // Per stream: the crossed edges before the current word.
+    let mut before = sbase;
+    for w in 0..ncells.div_ceil(64) {
+        let cw = cell_word(rows, w, ncells);
+        let mut active = cw.active;
+        if active == 0 {
+            // No crossed cell, so no crossed edge of the four rows in this word: every node
+            // of the word is a corner of one of its cells.
+            continue;
+        }
+        crossed += active.count_ones() as u64;
+        let masks = [
+            x_edge_word(rows[0], w, nx),
+            x_edge_word(rows[1], w, nx),
+            x_edge_word(rows[2], w, nx),
+            x_edge_word(rows[3], w, nx),
+            rows[0][w] ^ rows[1][w],
+            rows[2][w] ^ rows[3][w],
+            rows[0][w] ^ rows[2][w],
+            rows[1][w] ^ rows[3][w],
+        ];
+        while active != 0 {
+            let b = active.trailing_zeros() as usize;
+            active &= active - 1;
+            let i = w * 64 + b;
+            let n = row_bits_at(&cw, b);
+            // Every edge's vertex by rank: the stream's crossed edges before position i, and
+            // the one at i for edges at dx = 1. Edges that are not crossed get unused numbers.
+            let below = (1u64 << b) - 1;
+            let rank: [u32; 8] =
+                std::array::from_fn(|s| before[s] + (masks[s] & below).count_ones());
+            let mut ids = [0u32; IDS];
+            for (e, &[s, dx]) in EDGE_STREAM.iter().enumerate() {
+                let s = s as usize;
+                ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
+            }
+            // The inline triangulation: from the shared table when the signs decide it, else
+            // from this thread's cache under the cell's key.
+            let mut packed = table[n];
+            let mut key_loaded = None;
+            if packed == 0 {
+                let config = CONFIG_OF_ROW_BITS[n];
+                let (key, loaded) = cell.key(config, || corner_values(nodes, i, j, k), rule);
+                packed = cell.flat_word(key);
+                key_loaded = Some((key, loaded));
+            }
+            if packed != 0 {
+                out.packed::<FLIP>((packed & 15) as usize, packed, &ids);
+                continue;
+            }
+            // (Here the table had no entry, so the key was taken above.)
+            let (key, loaded) = key_loaded.unwrap_or_else(|| {
+                cell.key(
+                    CONFIG_OF_ROW_BITS[n],
+                    || corner_values(nodes, i, j, k),
+                    rule,
+                )
+            });
+            let origin = DVec3::new(i as f64, j as f64, k as f64);
+            let tris = match cell.cached_at(key).ok_or(loaded) {
+                Ok(c) => {
+                    if !c.extra.is_empty() {
+                        let v = corner_values(nodes, i, j, k);
+                        for (q, &mask) in c.extra.iter().enumerate() {
+                            let p = centre(&v, mask);
+                            ids[(12 + q) % IDS] = out.extra(frame.world(origin + p.as_dvec3()));
+                        }
+                    }
+                    &c.tris[..]
+                }
+                Err(v) => {
+                    let v = v.unwrap_or_else(|| corner_values(nodes, i, j, k));
+                    cell.build(&v, rule);
+                    for (q, p) in cell.extra.iter().enumerate() {
+                        ids[(12 + q) % IDS] = out.extra(frame.world(origin + p.as_dvec3()));
+                    }
+                    &cell.tris[..]
+                }
+            };
+            out.tris::<FLIP>(tris, &ids);
+        }
+        for (b, m) in before.iter_mut().zip(masks) {
+            *b += m.count_ones();
+        }
+    }
+    crossed
+}
+
+/// The first vertex of each of the eight edge streams of cell row `(j, k)` (see
+/// [`emit_row`]), from the runs' starts `starts` (per node row, indexed by `row(j, k)`)
+/// moved by `base`.
+#[inline]
+fn stream_bases(
+    starts: impl Fn(usize, usize) -> [u32; 3],
+    j: usize,
+    k: usize,
+    base: u32,
+) -> [u32; 8] {
+    let r = [
+        starts(j, k),
+        starts(j + 1, k),
+        starts(j, k + 1),
+        starts(j + 1, k + 1),
+    ];
+    [
+        r[0][0], r[1][0], r[2][0], r[3][0], r[0][1], r[2][1], r[0][2], r[1][2],
+    ]
+    .map(|s| s + base)
+}
+
 /// Writes the triangles (and added vertices) of the crossed cells of cell layers in
 /// `layers`; `FLIP` reverses the triangles (for a mirrored frame).
 #[allow(clippy::too_many_arguments)]
@@ -1454,136 +1835,30 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
     xpos: &mut Part<'_, [f32; 3]>,
     xbase: u32,
 ) {
-    let [nx, ny, nz] = ctx.dims;
-    let ncells = nx - 1;
+    let [_, ny, nz] = ctx.dims;
     let rule = ctx.rule;
     let (nt, nx_) = CELL.with(|cell| {
         let mut cell = cell.borrow_mut();
-        let table = row_bits_table(rule, &mut cell);
-        // Triangles and added vertices written (locals, so that they stay in registers).
-        let mut nt = 0usize;
-        let mut nx_ = 0usize;
+        let mut out = PartOut {
+            tri: &mut *tri,
+            xpos: &mut *xpos,
+            xbase,
+            nt: 0,
+            nx: 0,
+        };
         for k in layers.start..layers.end.min(nz - 1) {
             for j in 0..ny - 1 {
                 if !ctx.cell_row_mixed(j, k) {
                     continue;
                 }
-                let r = [
-                    j + ny * k,
-                    j + 1 + ny * k,
-                    j + ny * (k + 1),
-                    j + 1 + ny * (k + 1),
-                ];
-                // First vertex of each stream's edges.
-                let sbase: [u32; 8] = [
-                    starts[r[0]][0],
-                    starts[r[1]][0],
-                    starts[r[2]][0],
-                    starts[r[3]][0],
-                    starts[r[0]][1],
-                    starts[r[2]][1],
-                    starts[r[0]][2],
-                    starts[r[1]][2],
-                ];
+                let sbase = stream_bases(|j, k| starts[j + ny * k], j, k, 0);
                 let rows = ctx.cell_rows(j, k);
-                // Per stream: the crossed edges before the current word.
-                let mut before = sbase;
-                for w in 0..ncells.div_ceil(64) {
-                    let cw = cell_word(rows, w, ncells);
-                    let mut active = cw.active;
-                    if active == 0 {
-                        // No crossed cell, so no crossed edge of the four rows in this word:
-                        // every node of the word is a corner of one of its cells.
-                        continue;
-                    }
-                    let masks = [
-                        ctx.x_edges(rows[0], w),
-                        ctx.x_edges(rows[1], w),
-                        ctx.x_edges(rows[2], w),
-                        ctx.x_edges(rows[3], w),
-                        rows[0][w] ^ rows[1][w],
-                        rows[2][w] ^ rows[3][w],
-                        rows[0][w] ^ rows[2][w],
-                        rows[1][w] ^ rows[3][w],
-                    ];
-                    while active != 0 {
-                        let b = active.trailing_zeros() as usize;
-                        active &= active - 1;
-                        let i = w * 64 + b;
-                        let n = row_bits_at(&cw, b);
-                        // Every edge's vertex by rank: the stream's crossed edges before
-                        // position i, and the one at i for edges at dx = 1. Edges that are
-                        // not crossed get unused numbers.
-                        let below = (1u64 << b) - 1;
-                        let rank: [u32; 8] =
-                            std::array::from_fn(|s| before[s] + (masks[s] & below).count_ones());
-                        let mut ids = [0u32; IDS];
-                        for (e, &[s, dx]) in EDGE_STREAM.iter().enumerate() {
-                            let s = s as usize;
-                            ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
-                        }
-                        // The inline triangulation: from the shared table when the signs
-                        // decide it, else from this thread's cache under the cell's key.
-                        let mut packed = table[n];
-                        let mut key_loaded = None;
-                        if packed == 0 {
-                            let config = CONFIG_OF_ROW_BITS[n];
-                            let (key, loaded) =
-                                cell.key(config, || ctx.corner_values(i, j, k), rule);
-                            packed = cell.flat_word(key);
-                            key_loaded = Some((key, loaded));
-                        }
-                        if packed != 0 {
-                            let len = (packed & 15) as usize;
-                            if len <= 4 && nt + 4 <= tri.len() {
-                                // Four triangles whatever the count, without a branch on it:
-                                // those past the count are overwritten by the next cells.
-                                put_packed::<FLIP>(tri, nt, 4, packed, &ids);
-                            } else {
-                                put_packed::<FLIP>(tri, nt, len, packed, &ids);
-                            }
-                            nt += len;
-                            continue;
-                        }
-                        // (Here the table had no entry, so the key was taken above.)
-                        let (key, loaded) = key_loaded.unwrap_or_else(|| {
-                            cell.key(CONFIG_OF_ROW_BITS[n], || ctx.corner_values(i, j, k), rule)
-                        });
-                        let origin = DVec3::new(i as f64, j as f64, k as f64);
-                        let tris = match cell.cached_at(key).ok_or(loaded) {
-                            Ok(c) => {
-                                if !c.extra.is_empty() {
-                                    let v = ctx.corner_values(i, j, k);
-                                    for (q, &mask) in c.extra.iter().enumerate() {
-                                        ids[(12 + q) % IDS] = xbase + nx_ as u32;
-                                        let p = centre(&v, mask);
-                                        xpos.set(nx_, frame.world(origin + p.as_dvec3()));
-                                        nx_ += 1;
-                                    }
-                                }
-                                &c.tris[..]
-                            }
-                            Err(v) => {
-                                let v = v.unwrap_or_else(|| ctx.corner_values(i, j, k));
-                                cell.build(&v, rule);
-                                for (q, p) in cell.extra.iter().enumerate() {
-                                    ids[(12 + q) % IDS] = xbase + nx_ as u32;
-                                    xpos.set(nx_, frame.world(origin + p.as_dvec3()));
-                                    nx_ += 1;
-                                }
-                                &cell.tris[..]
-                            }
-                        };
-                        put_tris::<FLIP>(tri, nt, tris, &ids);
-                        nt += tris.len();
-                    }
-                    for (b, m) in before.iter_mut().zip(masks) {
-                        *b += m.count_ones();
-                    }
-                }
+                emit_row::<FLIP, N, _>(
+                    ctx.nodes, frame, &mut cell, rule, rows, sbase, j, k, &mut out,
+                );
             }
         }
-        (nt, nx_)
+        (out.nt, out.nx)
     });
     debug_assert_eq!((nt, tri.written()), (tri.len(), tri.len()));
     debug_assert_eq!((nx_, xpos.written()), (xpos.len(), xpos.len()));
@@ -1822,10 +2097,107 @@ mod tests {
         }
     }
 
+    /// One thread (triangles written in the classifying pass, added vertices numbered once
+    /// the edge vertices are counted) and more (triangles in pass 2) give the same bytes, for
+    /// both rules, with and without normals, in an axis-aligned and a mirrored oblique frame,
+    /// on noise that makes cells with added vertices; the mirrored frame's triangles are the
+    /// aligned frame's reversed.
+    #[test]
+    fn one_thread_and_many_write_the_same_triangles() {
+        use super::super::Method;
+        use super::{Frame, RelNodes, extract_nodes_into};
+        use glam::{DMat3, DVec3};
+        let mut rng = Rng(5);
+        let dims = [37usize, 23, 42];
+        let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+            .map(|x| {
+                let p = node_at(dims, x) * Vec3::new(0.9, 1.1, 0.8);
+                p.to_array().map(f32::sin).iter().sum::<f32>() + 2.0 * rng.next()
+            })
+            .collect();
+        let nodes = RelNodes {
+            dims,
+            values: &values,
+        };
+        let aligned = Frame::new(
+            DVec3::new(1.0, 2.0, 3.0),
+            DMat3::from_diagonal(DVec3::splat(0.5)),
+        );
+        let mirrored = Frame::new(
+            DVec3::new(-1.0, 0.5, 2.0),
+            DMat3::from_cols(
+                DVec3::new(-0.5, 0.1, 0.0),
+                DVec3::new(0.0, 0.5, 0.0),
+                DVec3::new(0.0, 0.05, 0.5),
+            ),
+        );
+        assert!(mirrored.axes.determinant() < 0.0);
+        for method in [Method::Mc33, Method::Classic] {
+            for normals in [NormalMode::None, NormalMode::Grid] {
+                let opts = ExtractOptions {
+                    method,
+                    normals,
+                    ..Default::default()
+                };
+                let mut by_frame = Vec::new();
+                for frame in [aligned, mirrored] {
+                    let runs: Vec<Mesh> = [1, 2, 3]
+                        .into_iter()
+                        .map(|threads| {
+                            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
+                            let mut mesh = Mesh::new();
+                            pool.build().unwrap().install(|| {
+                                extract_nodes_into(&nodes, &frame, &opts, &mut mesh)
+                                    .ok()
+                                    .unwrap()
+                            });
+                            mesh
+                        })
+                        .collect();
+                    assert!(runs[0].triangles.len() > 2000);
+                    for m in &runs[1..] {
+                        assert!(*m == runs[0], "{method:?} {normals:?}");
+                    }
+                    by_frame.push(runs.into_iter().next().unwrap());
+                }
+                let [a, m] = [&by_frame[0], &by_frame[1]];
+                let reversed: Vec<[u32; 3]> =
+                    a.triangles.iter().map(|t| [t[0], t[2], t[1]]).collect();
+                assert_eq!(m.triangles, reversed);
+                // Added vertices (off every grid line: fewer than two whole index
+                // coordinates): Marching Cubes 33's inside cells, and the centres both rules
+                // fan seven-sided polygons about.
+                let inside = a
+                    .positions
+                    .iter()
+                    .filter(|p| {
+                        let q = (Vec3::from_array(**p) - Vec3::new(1.0, 2.0, 3.0)) * 2.0;
+                        q.to_array()
+                            .iter()
+                            .filter(|c| (*c - c.round()).abs() < 1e-4)
+                            .count()
+                            < 2
+                    })
+                    .count();
+                assert!(inside > 100, "{method:?}: {inside}");
+            }
+        }
+    }
+
     /// Bad values, an output over the memory limit and a cancellation end in errors; the
     /// progress reaches its total.
     #[test]
     fn errors_limits_progress_and_cancel() {
+        // On one thread (triangles written in the classifying pass) and on two.
+        for threads in [1, 2] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
+            pool.build()
+                .unwrap()
+                .install(errors_limits_progress_and_cancel_on_this_pool);
+        }
+    }
+
+    fn errors_limits_progress_and_cancel_on_this_pool() {
         use super::super::ExtractError;
         use std::sync::Arc;
         use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
