@@ -23,7 +23,9 @@ What is timed: extraction alone. For blobby, the `extract` stage of `blobby mesh
 (classification, counting, vertices, triangles: everything between the volume in memory and the
 mesh in memory; normals off, as for the peers). For the peers, the call of their extraction
 function on an array already in memory (VTK's filter Update with normals, gradients and scalars
-off, its SMP backend set to STDThread with the thread count). The read-once bound is a parallel
+off, its SMP backend set to STDThread with the thread count). Freeing a mesh is timed for no
+tool: a peer's output is let go after its clock stops, blobby's last mesh before its clock
+starts (examples/extract_loop). The read-once bound is a parallel
 sum over the volume in memory (`examples/read_bound.rs`). Metaball scenes are timed from the scene
 in memory to the mesh (field sampling included); Blender's figure is the one recorded in
 ../shared/bench/blender/ when that file is there (Blender is not installed by this script).
@@ -175,7 +177,9 @@ def read_bound(path, threads):
 
 
 def peer_runners(vol, iso):
-    """{tool: (threads, run)}: run() extracts and returns the triangle count."""
+    """{tool: (threads, run)}: run() extracts and returns (triangle count, output); the caller
+    stops its clock before it lets the output go, so that freeing the mesh is not timed (as
+    blobby's extract stage does not free its mesh)."""
     import numpy as np
 
     runners = {}
@@ -183,16 +187,16 @@ def peer_runners(vol, iso):
     def skimage_run():
         from skimage import measure
 
-        _, faces, _, _ = measure.marching_cubes(vol, level=iso)
-        return len(faces)
+        out = measure.marching_cubes(vol, level=iso)
+        return len(out[1]), out
 
     runners["scikit-image marching_cubes"] = (1, skimage_run)
 
     def mcubes_run():
         import mcubes
 
-        _, faces = mcubes.marching_cubes(vol, iso)
-        return len(faces)
+        out = mcubes.marching_cubes(vol, iso)
+        return len(out[1]), out
 
     runners["PyMCubes"] = (1, mcubes_run)
 
@@ -219,7 +223,7 @@ def peer_runners(vol, iso):
             f.SetComputeGradients(0)
             f.SetComputeScalars(0)
             f.Update()
-            return f.GetOutput().GetNumberOfPolys()
+            return f.GetOutput().GetNumberOfPolys(), f
 
         return run
 
@@ -243,8 +247,10 @@ def worker(tool, path, iso, threads):
     t, run = peer_runners(vol, iso)[tool]
     assert t == threads, (tool, t, threads)
     t0 = time.perf_counter()
-    tris = run()
-    print(json.dumps({"seconds": time.perf_counter() - t0, "triangles": tris}))
+    tris, out = run()
+    seconds = time.perf_counter() - t0
+    del out
+    print(json.dumps({"seconds": seconds, "triangles": tris}))
 
 
 def run_peer_process(tool, path, iso, threads):
@@ -357,8 +363,9 @@ def main():
                 run()  # warm-up, left out as blobby's first run is
                 for _ in range(a.reps):
                     t0 = time.perf_counter()
-                    peer_tris[tool] = run()
+                    peer_tris[tool], out = run()
                     peer_runs[tool].append(time.perf_counter() - t0)
+                    del out
         for method, label, t in configs:
             runs = all_runs[(method, label, t)]
             s = statistics.median(r[0] for r in runs)

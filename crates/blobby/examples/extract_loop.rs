@@ -56,6 +56,11 @@ fn main() {
     // Minor page faults (first touches of memory) of the first run and of the last.
     let mut faults = (0, 0);
     for rep in 0..reps {
+        if !reuse {
+            // The last run's mesh is let go before the clock starts: freeing it is not timed
+            // (nor is a peer's in bench/compare.py).
+            kept = Mesh::new();
+        }
         let f0 = minor_faults();
         let t = Instant::now();
         let run = if reuse {
