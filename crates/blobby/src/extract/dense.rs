@@ -962,13 +962,14 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                     // first vertex numbers) once its vertices are all placed. Not on more:
                     // the first group's triangles would then be moved when the array grows to
                     // take the others' (measured: 11 % slower on the gyroid, two threads).
-                    let direct = v.direct && ngroups == 1;
-                    let chain = direct && top == 1;
-                    sc.cells_from = if direct { k1 } else { k0 };
-                    // With `chain`, the next slab's first layer: bits and states by row.
+                    let cells_here = v.direct && ngroups == 1;
+                    let last_layer_after = cells_here && top == 1;
+                    sc.cells_from = if cells_here { k1 } else { k0 };
+                    // With `last_layer_after`, the next slab's first layer: bits and states
+                    // by row.
                     let mut top_bits = Vec::new();
                     let mut top_state = Vec::new();
-                    if chain {
+                    if last_layer_after {
                         top_bits.resize(ny * words, 0u64);
                         top_state.resize(ny, 0u8);
                     }
@@ -1013,7 +1014,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                         off[r] = (mixed.len() / words) as u32;
                                         mixed.extend_from_slice(&cur);
                                     }
-                                } else if chain {
+                                } else if last_layer_after {
                                     top_bits[j * words..][..words].copy_from_slice(&cur);
                                     top_state[j] = cs;
                                 }
@@ -1103,7 +1104,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                     if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
                                         let rows =
                                             [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
-                                        if direct && k < k1 {
+                                        if cells_here && k < k1 {
                                             // All twelve edges' vertices are placed.
                                             let sbase = stream_bases(
                                                 |j, k| start[(k - k0) * ny + j],
@@ -1128,7 +1129,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                                     &mut out,
                                                 )
                                             };
-                                        } else if !direct {
+                                        } else if !cells_here {
                                             count_cells(
                                                 nodes,
                                                 &mut cell,
@@ -1145,7 +1146,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                 prev_state = cs;
                             }
                         }
-                        if !chain
+                        if !last_layer_after
                             || bad.load(Ordering::Relaxed)
                             || too_large.load(Ordering::Relaxed)
                         {
