@@ -750,6 +750,27 @@ fn x_edge_word(row: &[u64], w: usize, nx: usize) -> u64 {
     }
 }
 
+/// The bits of row `r` of a slab whose rows have states `st` (0 all outside, 1 all inside,
+/// 2 both), the rows with both signs stored in `mixed` at `off`; `uniform` holds the bits of a
+/// row all outside and of one all inside.
+#[inline]
+fn slab_row<'a>(
+    st: &[u8],
+    off: &[u32],
+    mixed: &'a [u64],
+    uniform: [&'a [u64]; 2],
+    r: usize,
+) -> &'a [u64] {
+    let words = uniform[0].len();
+    if st[r] == 2 {
+        &mixed[off[r] as usize * words..][..words]
+    } else if st[r] == 0 {
+        uniform[0]
+    } else {
+        uniform[1]
+    }
+}
+
 /// Per-slab results of the counting pass.
 #[derive(Clone, Copy, Default)]
 struct SlabCount {
@@ -895,7 +916,8 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
             2
         }
     };
-    let uniform = |st: u8| if st == 0 { &zeros[..] } else { &ones[..] };
+    // The bits of a row all outside and of a row all inside.
+    let uniform = [&zeros[..], &ones[..]];
     let nslabs = nz.div_ceil(SLAB);
     let found = AtomicU64::new(0);
     let too_large = AtomicBool::new(false);
@@ -1019,13 +1041,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                     top_state[j] = cs;
                                 }
                                 // The bits of row `rr` of this slab, stored or uniform.
-                                let stored = |rr: usize| -> &[u64] {
-                                    if st[rr] == 2 {
-                                        &mixed[off[rr] as usize * words..][..words]
-                                    } else {
-                                        uniform(st[rr])
-                                    }
-                                };
+                                let stored = |rr| slab_row(st, off, &mixed, uniform, rr);
                                 // Vertices on the grid's outer faces: all those of a row
                                 // lying on one (seen across the edges' axis), else those on
                                 // edges at the row's two ends (none for x edges).
@@ -1186,13 +1202,7 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                             if states.iter().all(|&x| x == states[0]) && states[0] != 2 {
                                 continue;
                             }
-                            let stored = |rr: usize| -> &[u64] {
-                                if st[rr] == 2 {
-                                    &mixed[off[rr] as usize * words..][..words]
-                                } else {
-                                    uniform(st[rr])
-                                }
-                            };
+                            let stored = |rr| slab_row(st, off, &mixed, uniform, rr);
                             let rows = [stored(r0), stored(r0 + 1), top_row(j), top_row(j + 1)];
                             let (a, b) = (start[r0], start[r0 + 1]);
                             let at = before as u32;
