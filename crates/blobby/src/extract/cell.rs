@@ -44,7 +44,7 @@ const FLAT_BLOCK: usize = 256;
 pub const TIE_OFFSET: f32 = 1e-3;
 
 /// The six faces, each as its four corners counter-clockwise seen from outside.
-const FACES: [[usize; 4]; 6] = [
+pub(crate) const FACES: [[usize; 4]; 6] = [
     [0, 3, 2, 1], // z = 0
     [4, 5, 6, 7], // z = 1
     [0, 1, 5, 4], // y = 0

@@ -440,6 +440,55 @@ fn cell_word(rows: [&[u64]; 4], w: usize, ncells: usize) -> CellWord {
     }
 }
 
+/// The corners of the cells of a [`CellWord`], in [`crate::grid::CORNERS`] order: bit `b`
+/// of each for cell `b`.
+#[inline]
+fn corner_planes(cw: &CellWord) -> [u64; 8] {
+    std::array::from_fn(|c| {
+        let (r, dx) = CORNER_ROW[c];
+        if dx == 0 {
+            cw.rows[r]
+        } else {
+            (cw.rows[r] >> 1) | (cw.next[r] << 62)
+        }
+    })
+}
+
+/// The cells of a [`CellWord`] whose triangles are not one polygon of every crossed edge
+/// fanned from a corner (so `crossed edges - 2` triangles, no added vertex): those with an
+/// ambiguous face, and those whose two signs are one body diagonal's two corners against the
+/// other six (under the MC33 rule, the interior test decides them). The others' triangles are
+/// the same under both rules (`simple_configurations_fan_one_polygon`).
+#[inline]
+fn complex_cells(cw: &CellWord) -> u64 {
+    let p = corner_planes(cw);
+    let mut out = 0;
+    for f in super::cell::FACES {
+        // Opposite corners alike, neighbours not.
+        let (a, b, c, d) = (p[f[0]], p[f[1]], p[f[2]], p[f[3]]);
+        out |= !((a ^ c) | (b ^ d)) & (a ^ b);
+    }
+    // The body diagonals (0, 6), (1, 7), (2, 4) and (3, 5), by which corners differ from
+    // corner 0.
+    let d: [u64; 8] = std::array::from_fn(|c| p[c] ^ p[0]);
+    let d06 = d[1] & d[2] & d[3] & d[4] & d[5] & d[7];
+    let d17 = d[1] & d[7] & !(d[2] | d[3] | d[4] | d[5]);
+    let d24 = d[2] & d[4] & !(d[1] | d[3] | d[5] | d[7]);
+    let d35 = d[3] & d[5] & !(d[1] | d[2] | d[4] | d[7]);
+    out | (!d[6] & (d06 | d17 | d24 | d35))
+}
+
+/// The crossed edges of the cells in `cells` of a [`CellWord`], summed over the cells (each
+/// edge counted once per cell it bounds).
+#[inline]
+fn crossed_edges(cw: &CellWord, cells: u64) -> u64 {
+    let p = corner_planes(cw);
+    crate::grid::EDGES
+        .iter()
+        .map(|&[a, b]| ((p[a] ^ p[b]) & cells).count_ones() as u64)
+        .sum()
+}
+
 /// The sign configuration of [`CORNER_ROW`]'s order from the two corners of each node row
 /// (bit `2 r + dx`: node row `r`, x offset `dx`).
 const CONFIG_OF_ROW_BITS: [u8; 256] = {
@@ -794,6 +843,10 @@ fn corner_values<N: Nodes>(nodes: &N, i: usize, j: usize, k: usize) -> [f32; 8] 
     })
 }
 
+/// From how many crossed cells on a word [`count_cells`] counts the simple ones' triangles
+/// word-wise (see [`complex_cells`]).
+const WORDWISE_CELLS: u64 = 4;
+
 /// Adds the crossed cells of cell row `(j, k)`, with node rows `rows` (see
 /// [`Ctx::cell_rows`]), and their triangles and added vertices to `sc`.
 fn count_cells<N: Nodes>(
@@ -810,7 +863,19 @@ fn count_cells<N: Nodes>(
     for w in 0..ncells.div_ceil(64) {
         let cw = cell_word(rows, w, ncells);
         let mut active = cw.active;
-        sc.cells += active.count_ones() as u64;
+        if active == 0 {
+            continue;
+        }
+        let crossed = active.count_ones() as u64;
+        sc.cells += crossed;
+        if crossed >= WORDWISE_CELLS {
+            // The simple cells' triangles from their crossed edges, all at once; the
+            // others one by one.
+            let complex = complex_cells(&cw) & active;
+            let simple = active & !complex;
+            sc.tris += crossed_edges(&cw, simple) - 2 * simple.count_ones() as u64;
+            active = complex;
+        }
         while active != 0 {
             let b = active.trailing_zeros() as usize;
             active &= active - 1;
@@ -2113,6 +2178,55 @@ mod tests {
     /// both rules, with and without normals, in an axis-aligned and a mirrored oblique frame,
     /// on noise that makes cells with added vertices; the mirrored frame's triangles are the
     /// aligned frame's reversed.
+    /// The cells that `count_cells` counts word-wise (every configuration but the complex
+    /// ones) have one polygon through all their crossed edges under both rules, in the shared
+    /// table; the complex ones are those with an ambiguous face and the eight with one body
+    /// diagonal's corners against the other six.
+    #[test]
+    fn simple_configurations_fan_one_polygon() {
+        use super::super::cell::{AMBIGUOUS_FACES, CellPolygons, CellRule};
+        use super::{CORNER_ROW, CellWord, complex_cells, crossed_edges};
+        let mut cell = CellPolygons::default();
+        let mut complex = 0;
+        for config in 1..255usize {
+            // One cell at bit 5, its corners' signs in the four node rows' words.
+            let mut rows = [0u64; 4];
+            for (c, &(r, dx)) in CORNER_ROW.iter().enumerate() {
+                rows[r] |= ((config >> c) as u64 & 1) << (5 + dx);
+            }
+            let cw = CellWord {
+                rows,
+                next: [0; 4],
+                active: 1 << 5,
+            };
+            let edges = crate::grid::EDGES
+                .iter()
+                .filter(|e| (config >> e[0] & 1) != (config >> e[1] & 1))
+                .count() as u64;
+            assert_eq!(crossed_edges(&cw, 1 << 5), edges, "{config}");
+            let is_complex = complex_cells(&cw) & (1 << 5) != 0;
+            let diagonal = [65, 130, 20, 40]
+                .iter()
+                .any(|&d| config == d || config == 255 - d);
+            assert_eq!(
+                is_complex,
+                AMBIGUOUS_FACES[config] != 0 || diagonal,
+                "{config}"
+            );
+            complex += is_complex as usize;
+            if !is_complex {
+                for rule in [CellRule::Mc33, CellRule::Classic] {
+                    let packed = cell.sign_table(rule)[config];
+                    assert!(packed != 0, "{rule:?} {config}");
+                    assert_eq!((packed & 15) + 2, edges, "{rule:?} {config}");
+                }
+            }
+        }
+        // 8 body diagonals, and the configurations with an ambiguous face.
+        let ambiguous = AMBIGUOUS_FACES.iter().filter(|&&a| a != 0).count();
+        assert_eq!(complex, 8 + ambiguous);
+    }
+
     #[test]
     fn one_thread_and_many_write_the_same_triangles() {
         use super::super::Method;
