@@ -1606,13 +1606,33 @@ fn run_vertices<const A: usize, N: Nodes>(
         let ts = &ts[at + n..at + n + c];
         let first = w * 64;
         let mut q = 0;
-        pos.set_run(at + n, c, |_| {
-            let i = first + bits.trailing_zeros() as usize;
-            bits &= bits.wrapping_sub(1);
-            let p = crossing::<A>(place.frame, i, j, k, ts[q]);
-            q += 1;
-            p
-        });
+        let frame = place.frame;
+        if frame.aligned {
+            // The run's two fixed coordinates once: `crossing`'s numbers.
+            let fixed = crossing::<A>(frame, 0, j, k, 0.0);
+            let (o, s) = (frame.origin[A], frame.scale[A]);
+            let at_axis = [0usize, j, k][A] as f64;
+            pos.set_run(at + n, c, |_| {
+                let i = first + bits.trailing_zeros() as usize;
+                bits &= bits.wrapping_sub(1);
+                let mut p = fixed;
+                let along = if A == 0 { i as f64 } else { at_axis };
+                p[A] = (o + s * (along + ts[q] as f64)) as f32;
+                if A != 0 {
+                    p[0] = (frame.origin.x + frame.scale.x * i as f64) as f32;
+                }
+                q += 1;
+                p
+            });
+        } else {
+            pos.set_run(at + n, c, |_| {
+                let i = first + bits.trailing_zeros() as usize;
+                bits &= bits.wrapping_sub(1);
+                let p = crossing::<A>(frame, i, j, k, ts[q]);
+                q += 1;
+                p
+            });
+        }
         if let (Some(map), true) = (place.normals, nrm.len() > 0) {
             let mut bits = mask(w);
             nrm.set_run(at + n, c, |q| {
@@ -1791,6 +1811,8 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
     let mut crossed = 0;
     // Per stream: the crossed edges before the current word.
     let mut before = sbase;
+    // Vertex numbers by cell edge, the added vertices' at 12 on (set before they are named).
+    let mut ids = [0u32; IDS];
     for w in 0..ncells.div_ceil(64) {
         let cw = cell_word(rows, w, ncells);
         let mut active = cw.active;
@@ -1820,7 +1842,6 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
             let below = (1u64 << b) - 1;
             let rank: [u32; 8] =
                 std::array::from_fn(|s| before[s] + (masks[s] & below).count_ones());
-            let mut ids = [0u32; IDS];
             for (e, &[s, dx]) in EDGE_STREAM.iter().enumerate() {
                 let s = s as usize;
                 ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
