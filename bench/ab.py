@@ -6,9 +6,13 @@ drifts, the pairs' ratios resolve differences of a few percent that unpaired med
 
     python3 bench/ab.py OLD_BLOBBY NEW_BLOBBY [--volumes blobs256,gyroid256] [--threads 1,2]
         [--rounds 12] [--method mc33] [--env-b NAME=VALUE]
+    python3 bench/ab.py OLD_EXTRACT_LOOP NEW_EXTRACT_LOOP --library [--reps 10] [--reuse] ...
 
 The volumes are those `bench/compare.py` writes (run it once first), under
-~/.cache/blobby-bench/data. The extract stage of `--timings` is compared.
+~/.cache/blobby-bench/data. The extract stage of `--timings` is compared; with `--library`, A
+and B are builds of `examples/extract_loop` (`target/release/examples/extract_loop`, copied
+aside), each run repeating the extraction `--reps` times in one process (with `--reuse`, into
+the mesh of the run before), and the median of the repeats after the first is compared.
 """
 import argparse
 import json
@@ -23,8 +27,14 @@ VOLUMES = {"blobs256": ("blobs256.npy", 0.5), "blobs512": ("blobs512.npy", 0.5),
            "gyroid256": ("gyroid256.npy", 0.0), "ct": ("ct512x512x600.npy", 300.0)}
 
 
-def run(exe, volume, threads, method, env):
+def run(exe, volume, threads, method, env, library=None):
     name, iso = VOLUMES[volume]
+    if library is not None:
+        reps, reuse = library
+        args = [exe, os.path.join(DATA, name), str(iso), "mc" if method == "mc" else "mc33",
+                str(threads), str(reps)] + (["reuse"] if reuse else [])
+        p = subprocess.run(args, capture_output=True, text=True, env=env, check=True)
+        return json.loads(p.stdout.strip().splitlines()[-1])["rest_median"]
     out = os.path.join(DATA, "ab-out.ply")
     p = subprocess.run([exe, "mesh", "--volume", os.path.join(DATA, name), "--iso", str(iso),
                         "--method", method, "--normals", "none", "--threads", str(threads),
@@ -43,7 +53,12 @@ def main():
     ap.add_argument("--method", default="mc33")
     ap.add_argument("--env-b", action="append", default=[],
                     help="NAME=VALUE set for B's runs only (the same binary with a switch)")
+    ap.add_argument("--library", action="store_true",
+                    help="A and B are extract_loop builds: repeated extractions in one process")
+    ap.add_argument("--reps", type=int, default=10, help="with --library: extractions a run")
+    ap.add_argument("--reuse", action="store_true", help="with --library: into the same mesh")
     a = ap.parse_args()
+    library = (max(a.reps, 2), a.reuse) if a.library else None
     env_a = dict(os.environ)
     env_b = dict(os.environ, **dict(kv.split("=", 1) for kv in a.env_b))
     cases = [(v, int(t)) for v in a.volumes.split(",") for t in a.threads.split(",")]
@@ -57,7 +72,7 @@ def main():
             got = {}
             for key, exe, env in order:
                 time.sleep(0.15)
-                got[key] = run(exe, v, t, a.method, env)
+                got[key] = run(exe, v, t, a.method, env, library)
             pairs[(v, t)].append((got["a"], got["b"]))
     for (v, t), ps in sorted(pairs.items()):
         r = sorted(b / x for x, b in ps)
