@@ -2194,11 +2194,6 @@ mod tests {
         }
     }
 
-    /// One thread (triangles written in the classifying pass, added vertices numbered once
-    /// the edge vertices are counted) and more (triangles in pass 2) give the same bytes, for
-    /// both rules, with and without normals, in an axis-aligned and a mirrored oblique frame,
-    /// on noise that makes cells with added vertices; the mirrored frame's triangles are the
-    /// aligned frame's reversed.
     /// The cells that `count_cells` counts word-wise (every configuration but the complex
     /// ones) have one polygon through all their crossed edges under both rules, in the shared
     /// table; the complex ones are those with an ambiguous face and the eight with one body
@@ -2210,22 +2205,37 @@ mod tests {
         let mut cell = CellPolygons::default();
         let mut complex = 0;
         for config in 1..255usize {
-            // One cell at bit 5, its corners' signs in the four node rows' words.
+            // One cell at bit 5, its corners' signs in the four node rows' words; and one at
+            // bit 63, its corners at dx = 1 in the next words (bit 1 of `next`).
             let mut rows = [0u64; 4];
+            let mut last = ([0u64; 4], [0u64; 4]);
             for (c, &(r, dx)) in CORNER_ROW.iter().enumerate() {
-                rows[r] |= ((config >> c) as u64 & 1) << (5 + dx);
+                let sign = (config >> c) as u64 & 1;
+                rows[r] |= sign << (5 + dx);
+                if dx == 0 {
+                    last.0[r] |= sign << 63;
+                } else {
+                    last.1[r] |= sign << 1;
+                }
             }
             let cw = CellWord {
                 rows,
                 next: [0; 4],
                 active: 1 << 5,
             };
+            let at_end = CellWord {
+                rows: last.0,
+                next: last.1,
+                active: 1 << 63,
+            };
             let edges = crate::grid::EDGES
                 .iter()
                 .filter(|e| (config >> e[0] & 1) != (config >> e[1] & 1))
                 .count() as u64;
             assert_eq!(crossed_edges(&cw, 1 << 5), edges, "{config}");
+            assert_eq!(crossed_edges(&at_end, 1 << 63), edges, "{config}");
             let is_complex = complex_cells(&cw) & (1 << 5) != 0;
+            assert_eq!(complex_cells(&at_end) >> 63 != 0, is_complex, "{config}");
             let diagonal = [65, 130, 20, 40]
                 .iter()
                 .any(|&d| config == d || config == 255 - d);
@@ -2248,13 +2258,19 @@ mod tests {
         assert_eq!(complex, 8 + ambiguous);
     }
 
+    /// One thread (triangles written in the classifying pass, added vertices numbered once
+    /// the edge vertices are counted) and more (triangles in pass 2) give the same bytes, for
+    /// both rules, with and without normals, in an axis-aligned and a mirrored oblique frame,
+    /// on noise that makes cells with added vertices; the mirrored frame's triangles are the
+    /// aligned frame's reversed.
     #[test]
     fn one_thread_and_many_write_the_same_triangles() {
         use super::super::Method;
         use super::{Frame, RelNodes, extract_nodes_into};
         use glam::{DMat3, DVec3};
         let mut rng = Rng(5);
-        let dims = [37usize, 23, 42];
+        // Rows of two words (a cell at bit 63 takes its upper corners from the next word).
+        let dims = [70usize, 23, 42];
         let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
             .map(|x| {
                 let p = node_at(dims, x) * Vec3::new(0.9, 1.1, 0.8);
