@@ -31,20 +31,27 @@ pub(crate) fn fill_in_parts<T: Copy + Default, R>(
     sizes: &[usize],
     write: impl FnOnce(Vec<Part<'_, T>>) -> R,
 ) -> R {
+    let mapped = Mapped::of(vec);
     vec.clear();
-    fill_in_parts_after(vec, sizes, write)
+    fill_in_parts_after(vec, mapped, sizes, write)
 }
 
 /// [`fill_in_parts`] after the vector's present elements, which are kept (not cleared or
-/// moved): the parts follow them, and the vector's length is theirs plus the parts'.
+/// moved): the parts follow them, and the vector's length is theirs plus the parts'. Where
+/// `mapped` still describes the vector's memory, the parts' slots inside it are not mapped
+/// again ([`Part::prefault`]).
 pub(crate) fn fill_in_parts_after<T: Copy + Default, R>(
     vec: &mut Vec<T>,
+    mapped: Mapped,
     sizes: &[usize],
     write: impl FnOnce(Vec<Part<'_, T>>) -> R,
 ) -> R {
     let len: usize = sizes.iter().sum();
     let kept = vec.len();
     vec.reserve_exact(len);
+    // Elements from the start whose memory is mapped: the kept ones, and the recorded
+    // prefix where the vector was not moved.
+    let mut mapped = mapped.elements(vec).max(kept) - kept;
     advise_huge_pages(&mut vec.spare_capacity_mut()[..len]);
     let written: Vec<AtomicUsize> = sizes.iter().map(|_| AtomicUsize::new(0)).collect();
     let out = {
@@ -55,9 +62,11 @@ pub(crate) fn fill_in_parts_after<T: Copy + Default, R>(
             rest = after;
             parts.push(Part {
                 slots,
+                mapped: mapped.min(n),
                 init: 0,
                 done,
             });
+            mapped = mapped.saturating_sub(n);
         }
         // (The parts borrow `vec` only for this call: `R` cannot hold them.)
         write(parts)
@@ -89,6 +98,8 @@ pub(crate) fn fill_in_parts_after<T: Copy + Default, R>(
 /// again as often as wanted (a slot may be written ahead of time and overwritten).
 pub(crate) struct Part<'a, T> {
     slots: &'a mut [MaybeUninit<T>],
+    /// Slots `[0, mapped)` lie in memory known to be mapped.
+    mapped: usize,
     /// Slots `[0, init)` are written.
     init: usize,
     /// Where `init` is left when the part is dropped.
@@ -129,10 +140,12 @@ impl<T: Copy> Part<'_, T> {
 
     /// Asks the kernel to map, in one call, the memory pages lying wholly inside the part
     /// that are not mapped yet (Linux: `MADV_POPULATE_WRITE`), in place of a trap per page at
-    /// its first write. A hint only: contents are unchanged, and it cannot fail.
+    /// its first write; slots known to be mapped (memory the vector held written before it
+    /// was filled again) are skipped, the kernel walking those pages for nothing. A hint
+    /// only: contents are unchanged, and it cannot fail.
     #[inline]
     pub(crate) fn prefault(&mut self) {
-        prefault(self.slots);
+        prefault(&mut self.slots[self.mapped..]);
     }
 
     /// The number of slots written: all of `[0, written())`.
@@ -160,6 +173,35 @@ pub(crate) fn prefault<T>(v: &mut [T]) {
     let _ = v;
 }
 
+/// Where a vector's memory is known to be mapped: its elements, written, as they were when
+/// it was recorded (before the vector is cleared to be filled again). Valid while the vector
+/// keeps its allocation; [`Mapped::elements`] checks that it does.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Mapped {
+    at: usize,
+    len: usize,
+}
+
+impl Mapped {
+    /// `vec`'s memory as it is now: its first `vec.len()` elements are mapped.
+    pub(crate) fn of<T>(vec: &[T]) -> Mapped {
+        Mapped {
+            at: vec.as_ptr() as usize,
+            len: vec.len(),
+        }
+    }
+
+    /// How many elements from the start of `vec` are known to be mapped: the recorded
+    /// length where `vec` still holds the allocation recorded, else none.
+    pub(crate) fn elements<T>(self, vec: &Vec<T>) -> usize {
+        if vec.as_ptr() as usize == self.at {
+            self.len.min(vec.capacity())
+        } else {
+            0
+        }
+    }
+}
+
 /// Maps a growing vector's memory a window ahead of its end ([`prefault`]), in place of a
 /// trap per 4 KiB page as it is pushed onto: call [`Ahead::keep`] between pushes.
 #[derive(Default)]
@@ -170,6 +212,14 @@ pub(crate) struct Ahead {
 }
 
 impl Ahead {
+    /// For a vector whose memory is mapped as `mapped` says: nothing is mapped again there.
+    pub(crate) fn after(mapped: Mapped) -> Ahead {
+        Ahead {
+            at: mapped.at,
+            upto: mapped.len,
+        }
+    }
+
     /// Bytes mapped ahead at a time.
     const WINDOW: usize = 256 << 10;
 
@@ -375,13 +425,47 @@ mod tests {
         }
     }
 
+    /// A vector filled again in its own memory: the parts' slots inside what it held before
+    /// are known mapped (not mapped again), those past it are not; a vector moved to new
+    /// memory has nothing known mapped but what it keeps.
+    #[test]
+    fn parts_know_what_was_written_before() {
+        let mut v: Vec<u32> = (0..100).collect();
+        v.reserve(1000);
+        let mapped = super::Mapped::of(&v);
+        v.truncate(10);
+        let known = super::fill_in_parts_after(&mut v, mapped, &[50, 30, 40], |parts| {
+            parts
+                .into_iter()
+                .map(|mut p| {
+                    let n = p.len();
+                    p.set_run(0, n, |q| q as u32);
+                    p.mapped
+                })
+                .collect::<Vec<_>>()
+        });
+        // Elements 10..60, 60..90 and 90..130 against the 100 held before.
+        assert_eq!(known, [50, 30, 10]);
+        let mut w: Vec<u32> = (0..100).collect();
+        let mapped = super::Mapped::of(&w);
+        w.shrink_to_fit();
+        let mut moved: Vec<u32> = Vec::with_capacity(200);
+        moved.extend_from_slice(&w[..20]);
+        assert_eq!(mapped.elements(&moved), 0);
+        let known = super::fill_in_parts_after(&mut moved, mapped, &[5, 5], |parts| {
+            parts.iter().map(|p| p.mapped).collect::<Vec<_>>()
+        });
+        assert_eq!(known, [0, 0]);
+        assert_eq!(mapped.elements(&w), 100);
+    }
+
     /// Parts filled after a vector's present elements leave those alone, in place.
     #[test]
     fn parts_after_keep_what_is_there() {
         let mut v: Vec<u32> = (0..1000).collect();
         v.reserve(10_000);
         let before = v.as_ptr();
-        super::fill_in_parts_after(&mut v, &[3, 2, 5000], |parts| {
+        super::fill_in_parts_after(&mut v, super::Mapped::default(), &[3, 2, 5000], |parts| {
             parts.into_par_iter().enumerate().for_each(|(p, mut part)| {
                 // The middle part is left unwritten: zeros.
                 if p != 1 {

@@ -28,6 +28,7 @@
 use super::cell::{CellPolygons, CellRule, centre};
 use super::{ExtractError, ExtractOptions, ExtractStats, Method, NormalMode};
 use crate::grid::{EDGES, Grid3, GridError, human_bytes};
+use crate::mem::Mapped;
 use crate::mem::Part;
 use crate::mesh::Mesh;
 use glam::{DMat3, DVec3, Vec3};
@@ -1008,6 +1009,13 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
             ..Default::default()
         })
         .collect();
+    // What the mesh's arrays held (written, so mapped) before they are written over.
+    let mapped = [
+        Mapped::of(&mesh.positions),
+        Mapped::of(&mesh.normals),
+        Mapped::of(&mesh.triangles),
+    ];
+    verts[0].ahead = mapped.map(crate::mem::Ahead::after);
     mesh.positions.clear();
     mesh.normals.clear();
     mesh.triangles.clear();
@@ -1425,8 +1433,8 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     let crossings: u64 = slab_counts.iter().map(|c| c.boundary).sum();
     let mut normals = std::mem::take(&mut mesh.normals);
     // The later groups' vertices first.
-    crate::mem::fill_in_parts_after(&mut mesh.positions, &pos_sizes, |epos| {
-        crate::mem::fill_in_parts_after(&mut normals, &nrm_sizes, |enrm| {
+    crate::mem::fill_in_parts_after(&mut mesh.positions, mapped[0], &pos_sizes, |epos| {
+        crate::mem::fill_in_parts_after(&mut normals, mapped[1], &nrm_sizes, |enrm| {
             epos.into_par_iter()
                 .zip(enrm)
                 .zip(slab_ts)
@@ -1456,8 +1464,8 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
         // The added vertices' normals, zero here.
         normals.resize(normals.len() + extra_vertices as usize, [0.0; 3]);
     }
-    crate::mem::fill_in_parts_after(&mut mesh.positions, &extra_sizes, |xpos| {
-        crate::mem::fill_in_parts_after(&mut mesh.triangles, &tri_sizes, |tri| {
+    crate::mem::fill_in_parts_after(&mut mesh.positions, mapped[0], &extra_sizes, |xpos| {
+        crate::mem::fill_in_parts_after(&mut mesh.triangles, mapped[2], &tri_sizes, |tri| {
             // In batches of slabs, in order: a slab's cells read its rows' bits and the next
             // slab's first layer's, so once a batch is meshed its bits are freed, while the
             // later triangles are written (the mesh's peak memory without them).
