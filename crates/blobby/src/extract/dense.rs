@@ -821,6 +821,56 @@ fn slab_row<'a>(
     }
 }
 
+/// An estimate of the edge vertices of `nodes` (inside bits of rows of `words` words): the
+/// crossed edges along x, y and z from 512 node rows (and the rows after them along y and
+/// z), scaled to all rows. The rows' `(j, k)` follow a low-discrepancy sequence (Roberts'
+/// R2), so that a surface repeating along y or z is not sampled at a few phases only, nor
+/// along one line of them; taken in parallel. For sizing arrays, not a bound (0 when a
+/// value cannot be meshed).
+fn estimate_vertices<N: Nodes>(nodes: &N, words: usize) -> f64 {
+    const SAMPLES: usize = 512;
+    let [nx, ny, nz] = nodes.dims();
+    let nrows = ny * nz;
+    let crossed = |a: &[u64], b: &[u64]| -> u64 {
+        a.iter()
+            .zip(b)
+            .map(|(a, b)| (a ^ b).count_ones() as u64)
+            .sum()
+    };
+    let sample = |rows: &mut [Vec<u64>; 3], q: usize| -> Option<u64> {
+        // The plastic number's powers: R2's steps.
+        let (a, b) = (0.754_877_666_246_693, 0.569_840_290_998_053);
+        let at = |step: f64, n: usize| {
+            (((0.5 + q as f64 * step).fract() * n as f64) as usize).min(n.saturating_sub(1))
+        };
+        let (j, k) = (at(a, ny), at(b, nz));
+        let [here, along_y, along_z] = rows;
+        if !nodes.classify(j, k, here) {
+            return None;
+        }
+        let mut found = (0..words)
+            .map(|w| x_edge_word(here, w, nx).count_ones() as u64)
+            .sum::<u64>();
+        if j + 1 < ny && nodes.classify(j + 1, k, along_y) {
+            found += crossed(here, along_y);
+        }
+        if k + 1 < nz && nodes.classify(j, k + 1, along_z) {
+            found += crossed(here, along_z);
+        }
+        Some(found)
+    };
+    let samples = SAMPLES.min(nrows);
+    let found: Option<u64> = (0..samples)
+        .into_par_iter()
+        .with_min_len(64)
+        .map_init(
+            || [vec![0u64; words], vec![0u64; words], vec![0u64; words]],
+            sample,
+        )
+        .try_reduce(|| 0, |a, b| Some(a + b));
+    found.map_or(0.0, |f| f as f64 * nrows as f64 / samples.max(1) as f64)
+}
+
 /// Per-slab results of the counting pass.
 #[derive(Clone, Copy, Default)]
 struct SlabCount {
@@ -1022,6 +1072,24 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
     std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
     std::mem::swap(&mut verts[0].tris, &mut mesh.triangles);
+    // On one thread, room for the vertices and triangles the estimate expects, a quarter
+    // more. Growing by doubling alone moves the mesh's arrays again and again, and an array
+    // in the heap (arrays of a few megabytes are, in a process that freed such arrays before)
+    // is copied each time into memory never touched: a quarter of a one-thread extraction of
+    // blobs 256³ repeating in one process. Room past what is written costs no memory (its
+    // pages are never touched); where it cannot be had (or the estimate falls short), the
+    // arrays grow as before. (On more threads the groups' arrays are a few times smaller and
+    // were not seen to be copied.)
+    if ngroups == 1 {
+        let expected = estimate_vertices(nodes, words) * 1.25;
+        let room = |n: f64, size: usize| n.min(opts.memory_limit as f64 / size as f64) as usize;
+        let v = &mut verts[0];
+        let _ = v.pos.try_reserve_exact(room(expected, 12));
+        if with_normals {
+            let _ = v.nrm.try_reserve_exact(room(expected, 12));
+        }
+        let _ = v.tris.try_reserve_exact(room(2.0 * expected, 12));
+    }
     type SlabOut = (Vec<u64>, SlabCount);
     let pass1: Vec<Vec<SlabOut>> = state
         .par_chunks_mut(group_rows)
@@ -2010,6 +2078,72 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         }
+    }
+
+    /// The estimate that sizes one thread's arrays comes near the crossed edges (the edge
+    /// vertices) on a gyroid repeating every 16 nodes along x and z and 32 along y, on planes
+    /// across y every 4 rows (samples at a few phases would be far off on both), on a ball
+    /// and on a plane across z (no crossed edge along x or y); a value that cannot be meshed
+    /// gives none.
+    #[test]
+    fn vertex_estimate_is_near() {
+        let dims = [70usize, 96, 128];
+        type Field = fn(Vec3) -> f32;
+        let fields: [(&str, Field, f64); 4] = [
+            (
+                "gyroid",
+                |p| {
+                    let (x, y, z) = (p.x / 16.0, p.y / 32.0, p.z / 16.0);
+                    let t = std::f32::consts::TAU;
+                    (t * x).sin() * (t * y).cos()
+                        + (t * y).sin() * (t * z).cos()
+                        + (t * z).sin() * (t * x).cos()
+                },
+                0.1,
+            ),
+            (
+                "stripes",
+                |p| (std::f32::consts::TAU * (p.y + 0.25) / 8.0).sin(),
+                0.1,
+            ),
+            (
+                "ball",
+                |p| (p - Vec3::new(35.0, 48.0, 64.0)).length() - 30.0,
+                0.05,
+            ),
+            ("plane", |p| p.z - 60.5, 0.01),
+        ];
+        for (name, f, tolerance) in fields {
+            let values: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
+                .map(|x| f(node_at(dims, x)))
+                .collect();
+            let inside =
+                |i: usize, j: usize, k: usize| values[i + dims[0] * (j + dims[1] * k)] < 0.0;
+            let mut exact = 0u64;
+            for k in 0..dims[2] {
+                for j in 0..dims[1] {
+                    for i in 0..dims[0] {
+                        let here = inside(i, j, k);
+                        exact += (i + 1 < dims[0] && inside(i + 1, j, k) != here) as u64;
+                        exact += (j + 1 < dims[1] && inside(i, j + 1, k) != here) as u64;
+                        exact += (k + 1 < dims[2] && inside(i, j, k + 1) != here) as u64;
+                    }
+                }
+            }
+            let nodes = super::RelNodes {
+                dims,
+                values: &values,
+            };
+            let estimate = super::estimate_vertices(&nodes, dims[0].div_ceil(64));
+            let off = estimate / exact as f64 - 1.0;
+            assert!(
+                off.abs() < tolerance,
+                "{name}: {estimate} for {exact} ({off:+.3})"
+            );
+        }
+        let nan = vec![f32::NAN; dims[0] * dims[1] * dims[2]];
+        let nodes = super::RelNodes { dims, values: &nan };
+        assert_eq!(super::estimate_vertices(&nodes, 2), 0.0);
     }
 
     /// The row passes and the brick extractor make the same triangles at the same points,
