@@ -3,6 +3,8 @@
 //! raw; legacy VTK; .vti) gives the same skin and bone meshes at the same world coordinates,
 //! through the one dispatch `blobby::io::read_volume`.
 
+mod common;
+
 use blobby::extract::{ExtractOptions, NormalMode, VolumeOptions, extract_volume};
 use blobby::io::dicom::TransferSyntax;
 use blobby::io::nrrd::{Encoding, NrrdWriteOptions};
@@ -12,35 +14,6 @@ use blobby::mesh::{Mesh, validate};
 use blobby::phantom::{BONE_HU, SKIN_HU, head_phantom};
 use blobby::volume::{Endian, Volume};
 use std::path::{Path, PathBuf};
-
-/// A scratch directory, removed when dropped.
-struct TempDir(PathBuf);
-
-impl std::ops::Deref for TempDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl AsRef<Path> for TempDir {
-    fn as_ref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn tmpdir(name: &str) -> TempDir {
-    let d = std::env::temp_dir().join(format!("blobby-scan-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    TempDir(d)
-}
 
 fn meshes(vol: &Volume) -> Vec<Mesh> {
     let opts = VolumeOptions {
@@ -146,14 +119,15 @@ fn write_all(dir: &Path, vol: &Volume) -> Vec<(&'static str, PathBuf, VolumeRead
 
 #[test]
 fn every_format_gives_the_same_meshes_in_the_same_place() {
-    let dir = tmpdir("all");
+    let tmp = common::TempDir::new("scan-all");
+    let dir = tmp.0.as_path();
     let vol = head_phantom([40, 44, 36], [0.9, 0.8, 1.1]).with_origin([-12.0, 30.5, 100.25]);
     let reference = meshes(&vol);
     for m in &reference {
         let r = validate(m);
         assert!(r.is_closed_manifold() && r.volume > 0.0, "{r}");
     }
-    let files = write_all(&dir, &vol);
+    let files = write_all(dir, &vol);
     assert_eq!(files.len(), 13);
     for (what, path, ro) in files {
         let f = read_volume(&path, &ro).unwrap_or_else(|e| panic!("{what}: {e}"));
@@ -172,7 +146,8 @@ fn every_format_gives_the_same_meshes_in_the_same_place() {
 
 #[test]
 fn oblique_and_mirrored_frames_place_the_mesh_and_keep_it_outward() {
-    let dir = tmpdir("frames");
+    let tmp = common::TempDir::new("scan-frames");
+    let dir = tmp.0.as_path();
     let base = head_phantom([36, 40, 32], [1.0, 1.0, 1.0]);
     let (c, s) = (0.6f64, 0.8f64);
     let frames: [(&str, [[f64; 3]; 3]); 3] = [
