@@ -221,7 +221,7 @@ impl Ahead {
     }
 
     /// Bytes mapped ahead at a time.
-    const WINDOW: usize = 256 << 10;
+    const WINDOW: usize = 64 << 10;
 
     /// Maps the next window of `v`'s room (within its capacity) once its end is within one
     /// window of what is mapped.

@@ -1009,12 +1009,33 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     // row one layer back; each node row's edges along each axis in one run, in order of `i`.
     let sample_ns = AtomicU64::new(0);
     let bad = AtomicBool::new(false);
-    let mut state = crate::mem::zeroed::<u8>(nrows);
-    let mut offsets = crate::mem::zeroed::<u32>(nrows);
+    let slab_rows = ny * SLAB;
+    let nslabs = nz.div_ceil(SLAB);
+    // Slabs are taken in groups (one on one thread, else a few per thread). The first places
+    // its vertices straight into the mesh's arrays (kept in place, their memory used again);
+    // the others keep their crossing parameters in one array each (a few large arrays, given
+    // back to the system when freed, rather than many small ones that stay in the process's
+    // heap while the mesh is written), for the vertex pass. The mesh does not depend on the
+    // grouping.
+    let threads = rayon::current_num_threads().max(1);
+    let group = if threads == 1 {
+        nslabs
+    } else {
+        nslabs.div_ceil(4 * threads)
+    }
+    .max(1);
+    let group_rows = slab_rows * group;
+    let ngroups = nslabs.div_ceil(group);
+    // In one group (one thread), every slab's triangles are written in pass 1 and nothing
+    // after it reads the rows' states, places, bits or runs' starts: one slab's worth of each
+    // serves slab after slab (a new process maps 450 pages fewer on blobs 256³, of its 3,000).
+    let scratch = ngroups == 1;
+    let book_rows = if scratch { slab_rows.min(nrows) } else { nrows };
+    let mut state = crate::mem::zeroed::<u8>(book_rows);
+    let mut offsets = crate::mem::zeroed::<u32>(book_rows);
     // Per node row and axis: where the run of its edges' vertices starts, counted from its
     // slab's first vertex (made the vertex number after pass 1).
-    let mut starts = crate::mem::zeroed::<[u32; 3]>(nrows);
-    let slab_rows = ny * SLAB;
+    let mut starts = crate::mem::zeroed::<[u32; 3]>(book_rows);
     let full_last = if nx % 64 == 0 {
         u64::MAX
     } else {
@@ -1034,25 +1055,9 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     };
     // The bits of a row all outside and of a row all inside.
     let uniform = [&zeros[..], &ones[..]];
-    let nslabs = nz.div_ceil(SLAB);
     let found = AtomicU64::new(0);
     let too_large = AtomicBool::new(false);
     let done = AtomicU64::new(0);
-    // Slabs are taken in groups (one on one thread, else a few per thread). The first places
-    // its vertices straight into the mesh's arrays (kept in place, their memory used again);
-    // the others keep their crossing parameters in one array each (a few large arrays, given
-    // back to the system when freed, rather than many small ones that stay in the process's
-    // heap while the mesh is written), for the vertex pass. The mesh does not depend on the
-    // grouping.
-    let threads = rayon::current_num_threads().max(1);
-    let group = if threads == 1 {
-        nslabs
-    } else {
-        nslabs.div_ceil(4 * threads)
-    }
-    .max(1);
-    let group_rows = slab_rows * group;
-    let ngroups = nslabs.div_ceil(group);
     let mut verts: Vec<GroupVertices> = (0..ngroups)
         .map(|g| GroupVertices {
             direct: g == 0,
@@ -1098,16 +1103,22 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
         .zip(verts.par_iter_mut())
         .enumerate()
         .map(|(g, (((gst, goff), gstart), v))| {
-            gst.chunks_mut(slab_rows)
-                .zip(goff.chunks_mut(slab_rows))
-                .zip(gstart.chunks_mut(slab_rows))
+            // With `scratch`, the bits of the slab before (their memory used again).
+            let mut spare: Vec<u64> = Vec::new();
+            (g * group..((g + 1) * group).min(nslabs))
                 .enumerate()
-                .map(|(q, ((st, off), start))| {
-                    let s = g * group + q;
+                .map(|(q, s)| {
+                    let rows = ((s * SLAB + SLAB).min(nz) - s * SLAB) * ny;
+                    let at = if scratch { 0 } else { q * slab_rows };
+                    let st = &mut gst[at..][..rows];
+                    let off = &mut goff[at..][..rows];
+                    let start = &mut gstart[at..][..rows];
                     let t0 = Instant::now();
                     // Room for every row of the slab at once: no copies as it fills, and the
                     // pages of rows that are not stored are never touched.
-                    let mut mixed: Vec<u64> = Vec::with_capacity(st.len() * words);
+                    let mut mixed = std::mem::take(&mut spare);
+                    mixed.clear();
+                    mixed.reserve_exact(rows * words);
                     let mut sc = SlabCount::default();
                     // Vertices of earlier slabs of the group, and of this slab's reported.
                     let before = v.len();
@@ -1378,7 +1389,12 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                         p(d, 2 * nslabs as u64);
                     }
                     sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                    (mixed, sc)
+                    if scratch {
+                        spare = mixed;
+                        (Vec::new(), sc)
+                    } else {
+                        (mixed, sc)
+                    }
                 })
                 .collect()
         })
