@@ -1785,6 +1785,9 @@ trait CellOut {
     /// [`CellPolygons::flat_word`]), each corner as its vertex number in `ids`; `FLIP`
     /// reverses them.
     fn packed<const FLIP: bool>(&mut self, n: usize, w: u64, ids: &[u32; IDS]);
+    /// Writes `n` triangles (at most four) whose corners' vertex numbers are
+    /// `corners[3 t..3 t + 3]`, already in the order to write.
+    fn corners(&mut self, n: usize, corners: &[u32; 16]);
     /// Writes the cell triangles `tris`, each corner as its vertex number in `ids` (the
     /// added vertices' at 12 on); `FLIP` reverses them.
     fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]);
@@ -1813,6 +1816,15 @@ impl CellOut for PartOut<'_, '_, '_> {
         } else {
             put_packed::<FLIP>(self.tri, self.nt, n, w, ids);
         }
+        self.nt += n;
+    }
+
+    #[inline(always)]
+    fn corners(&mut self, n: usize, c: &[u32; 16]) {
+        let tri = |t: usize| [c[3 * t], c[3 * t + 1], c[3 * t + 2]];
+        // Four whatever the count, as in `packed`.
+        let m = if self.nt + 4 <= self.tri.len() { 4 } else { n };
+        self.tri.set_run(self.nt, m, tri);
         self.nt += n;
     }
 
@@ -1860,6 +1872,15 @@ impl CellOut for VecOut<'_> {
     }
 
     #[inline(always)]
+    fn corners(&mut self, n: usize, c: &[u32; 16]) {
+        let at = self.tris.len();
+        let tri = |t: usize| [c[3 * t], c[3 * t + 1], c[3 * t + 2]];
+        self.tris
+            .extend_from_slice(&[tri(0), tri(1), tri(2), tri(3)]);
+        self.tris.truncate(at + n);
+    }
+
+    #[inline(always)]
     fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]) {
         for t in tris {
             let t = if FLIP { [t[0], t[2], t[1]] } else { *t };
@@ -1897,6 +1918,52 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
     k: usize,
     out: &mut O,
 ) -> u64 {
+    #[cfg(target_arch = "x86_64")]
+    if simd::available() {
+        #[allow(unsafe_code)]
+        // SAFETY: the CPU has the features `emit_row_v4` is compiled for.
+        return unsafe {
+            emit_row_v4::<FLIP, N, O>(nodes, frame, cell, rule, rows, sbase, j, k, out)
+        };
+    }
+    emit_row_with::<FLIP, false, N, O>(nodes, frame, cell, rule, rows, sbase, j, k, out)
+}
+
+/// [`emit_row`] compiled for AVX-512 (with its vector popcount), the inline
+/// triangulations' vertex numbers found by vector ranks and permutes ([`simd::corners`]).
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx512f,avx512vpopcntdq")]
+fn emit_row_v4<const FLIP: bool, N: Nodes, O: CellOut>(
+    nodes: &N,
+    frame: &Frame,
+    cell: &mut CellPolygons,
+    rule: CellRule,
+    rows: [&[u64]; 4],
+    sbase: [u32; 8],
+    j: usize,
+    k: usize,
+    out: &mut O,
+) -> u64 {
+    emit_row_with::<FLIP, true, N, O>(nodes, frame, cell, rule, rows, sbase, j, k, out)
+}
+
+/// The body of [`emit_row`]; with `SIMD` (only inside [`emit_row_v4`]) a cell with an
+/// inline triangulation of at most four triangles takes its corners' vertex numbers from
+/// [`simd::corners`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn emit_row_with<const FLIP: bool, const SIMD: bool, N: Nodes, O: CellOut>(
+    nodes: &N,
+    frame: &Frame,
+    cell: &mut CellPolygons,
+    rule: CellRule,
+    rows: [&[u64]; 4],
+    sbase: [u32; 8],
+    j: usize,
+    k: usize,
+    out: &mut O,
+) -> u64 {
     let nx = nodes.dims()[0];
     let ncells = nx - 1;
     let table = row_bits_table(rule, cell);
@@ -1924,6 +1991,14 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
             rows[0][w] ^ rows[2][w],
             rows[1][w] ^ rows[3][w],
         ];
+        #[cfg(target_arch = "x86_64")]
+        let word = SIMD.then(|| {
+            #[allow(unsafe_code)]
+            // SAFETY: `SIMD` is set only inside `emit_row_v4`, on a CPU with its features.
+            unsafe {
+                simd::word(&masks, &before)
+            }
+        });
         while active != 0 {
             let b = active.trailing_zeros() as usize;
             active &= active - 1;
@@ -1931,13 +2006,15 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
             let n = row_bits_at(&cw, b);
             // Every edge's vertex by rank: the stream's crossed edges before position i, and
             // the one at i for edges at dx = 1. Edges that are not crossed get unused numbers.
-            let below = (1u64 << b) - 1;
-            let rank: [u32; 8] =
-                std::array::from_fn(|s| before[s] + (masks[s] & below).count_ones());
-            for (e, &[s, dx]) in EDGE_STREAM.iter().enumerate() {
-                let s = s as usize;
-                ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
-            }
+            let fill_ids = |ids: &mut [u32; IDS]| {
+                let below = (1u64 << b) - 1;
+                let rank: [u32; 8] =
+                    std::array::from_fn(|s| before[s] + (masks[s] & below).count_ones());
+                for (e, &[s, dx]) in EDGE_STREAM.iter().enumerate() {
+                    let s = s as usize;
+                    ids[e] = rank[s] + (dx as u32 & (masks[s] >> b) as u32);
+                }
+            };
             // The inline triangulation: from the shared table when the signs decide it, else
             // from this thread's cache under the cell's key.
             let mut packed = table[n];
@@ -1949,9 +2026,20 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
                 key_loaded = Some((key, loaded));
             }
             if packed != 0 {
-                out.packed::<FLIP>((packed & 15) as usize, packed, &ids);
+                let count = (packed & 15) as usize;
+                #[cfg(target_arch = "x86_64")]
+                if let (Some(word), true) = (word, count <= 4) {
+                    #[allow(unsafe_code)]
+                    // SAFETY: as for `word`.
+                    let corners = unsafe { simd::corners::<FLIP>(word, b, packed) };
+                    out.corners(count, &corners);
+                    continue;
+                }
+                fill_ids(&mut ids);
+                out.packed::<FLIP>(count, packed, &ids);
                 continue;
             }
+            fill_ids(&mut ids);
             // (Here the table had no entry, so the key was taken above.)
             let (key, loaded) = key_loaded.unwrap_or_else(|| {
                 cell.key(
@@ -2051,6 +2139,120 @@ fn slab_cells<const FLIP: bool, N: Nodes>(
     });
     debug_assert_eq!((nt, tri.written()), (tri.len(), tri.len()));
     debug_assert_eq!((nx_, xpos.written()), (xpos.len(), xpos.len()));
+}
+
+/// AVX-512 for the row passes' cells (chosen at run time; the scalar code gives the same
+/// numbers).
+#[cfg(target_arch = "x86_64")]
+#[allow(unsafe_code)]
+mod simd {
+    use super::EDGE_STREAM;
+    use std::arch::x86_64::*;
+    use std::sync::atomic::{AtomicBool, Ordering};
+
+    /// Set (tests) to use the scalar code whatever the CPU has.
+    pub(crate) static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
+
+    /// Whether the CPU has AVX-512 with its vector popcount (and the scalar code is not
+    /// asked for).
+    #[inline]
+    pub(super) fn available() -> bool {
+        is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512vpopcntdq")
+            && !SCALAR_ONLY.load(Ordering::Relaxed)
+    }
+
+    /// One word of a cell row: its eight edge streams' crossed-edge bits, and each stream's
+    /// vertex number at the word's first position.
+    #[derive(Clone, Copy)]
+    pub(super) struct Word {
+        masks: __m512i,
+        before: __m512i,
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn word(masks: &[u64; 8], before: &[u32; 8]) -> Word {
+        // SAFETY: the loads read exactly the two arrays.
+        unsafe {
+            Word {
+                masks: _mm512_loadu_si512(masks.as_ptr().cast()),
+                before: _mm512_cvtepu32_epi64(_mm256_loadu_si256(before.as_ptr().cast())),
+            }
+        }
+    }
+
+    /// The vertex numbers of the corners of the (at most four) triangles of the packed
+    /// inline triangulation `packed` (see `CellPolygons::flat_word`) of the cell at bit
+    /// `b` of `w`, three a triangle (reversed with `FLIP`); the last four lanes are
+    /// unused. A stream's rank at the cell is its vertex number before the word plus its
+    /// crossed edges below bit `b`, and one more for an edge at dx = 1 that is crossed.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512vpopcntdq")]
+    pub(super) fn corners<const FLIP: bool>(w: Word, b: usize, packed: u64) -> [u32; 16] {
+        // Lane q of the triangles takes the corner at nibble p (1 + p counted from bit 0):
+        // q itself, or with FLIP the triangle's second and third corners swapped.
+        const fn nibble(q: usize, flip: bool) -> usize {
+            let (t, c) = (q / 3, q % 3);
+            if flip && q < 12 && c > 0 {
+                3 * t + 3 - c
+            } else {
+                q
+            }
+        }
+        const fn shifts(flip: bool) -> ([i32; 16], u16) {
+            let mut out = [0i32; 16];
+            let mut high = 0u16;
+            let mut q = 0;
+            while q < 16 {
+                let bit = 4 + 4 * nibble(q, flip);
+                if bit >= 32 {
+                    high |= 1 << q;
+                    out[q] = (bit - 32) as i32;
+                } else {
+                    out[q] = bit as i32;
+                }
+                q += 1;
+            }
+            (out, high)
+        }
+        // Per cell edge: its lane in `both` below (twice the stream, plus dx).
+        const LANE: [i32; 16] = {
+            let mut out = [0i32; 16];
+            let mut e = 0;
+            while e < 12 {
+                out[e] = 2 * EDGE_STREAM[e][0] as i32 + EDGE_STREAM[e][1] as i32;
+                e += 1;
+            }
+            out
+        };
+        let (shift, high) = const { shifts(FLIP) };
+        // SAFETY: register operations only, and the loads of two constant arrays.
+        unsafe {
+            let below = _mm512_set1_epi64(((1u64 << b) - 1) as i64);
+            let rank = _mm512_add_epi64(
+                w.before,
+                _mm512_popcnt_epi64(_mm512_and_si512(w.masks, below)),
+            );
+            let at = _mm512_and_si512(
+                _mm512_srlv_epi64(w.masks, _mm512_set1_epi64(b as i64)),
+                _mm512_set1_epi64(1),
+            );
+            // 32-bit lane 2 s: stream s's rank; lane 2 s + 1: with its edge at dx = 1.
+            let both = _mm512_or_si512(rank, _mm512_slli_epi64::<32>(_mm512_add_epi64(rank, at)));
+            let src = _mm512_mask_blend_epi32(
+                high,
+                _mm512_set1_epi32(packed as u32 as i32),
+                _mm512_set1_epi32((packed >> 32) as u32 as i32),
+            );
+            let edge = _mm512_and_si512(
+                _mm512_srlv_epi32(src, _mm512_loadu_si512(shift.as_ptr().cast())),
+                _mm512_set1_epi32(15),
+            );
+            let lane = _mm512_permutexvar_epi32(edge, _mm512_loadu_si512(LANE.as_ptr().cast()));
+            std::mem::transmute(_mm512_permutexvar_epi32(lane, both))
+        }
+    }
 }
 
 #[cfg(test)]
@@ -2477,6 +2679,23 @@ mod tests {
                     assert!(runs[0].triangles.len() > 2000);
                     for m in &runs[1..] {
                         assert!(*m == runs[0], "{method:?} {normals:?}");
+                    }
+                    // The scalar cells give the same bytes as the vector ones (where the CPU
+                    // has them; other tests running meanwhile may take either).
+                    #[cfg(target_arch = "x86_64")]
+                    for threads in [1, 2] {
+                        use super::simd::SCALAR_ONLY;
+                        use std::sync::atomic::Ordering;
+                        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
+                        let mut mesh = Mesh::new();
+                        SCALAR_ONLY.store(true, Ordering::Relaxed);
+                        pool.build().unwrap().install(|| {
+                            extract_nodes_into(&nodes, &frame, &opts, &mut mesh)
+                                .ok()
+                                .unwrap()
+                        });
+                        SCALAR_ONLY.store(false, Ordering::Relaxed);
+                        assert!(mesh == runs[0], "{method:?} {normals:?} scalar {threads}");
                     }
                     by_frame.push(runs.into_iter().next().unwrap());
                 }
