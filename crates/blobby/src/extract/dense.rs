@@ -2190,8 +2190,9 @@ mod simd {
     #[inline]
     #[target_feature(enable = "avx512f,avx512vpopcntdq")]
     pub(super) fn corners<const FLIP: bool>(w: Word, b: usize, packed: u64) -> [u32; 16] {
-        // Lane q of the triangles takes the corner at nibble p (1 + p counted from bit 0):
-        // q itself, or with FLIP the triangle's second and third corners swapped.
+        // Lane q (corner q % 3 of triangle q / 3) takes the edge named by corner nibble p of
+        // the word (bits 4 + 4 p on; bits 0..4 are the count): p = q, or with FLIP the
+        // triangle's second and third corners swapped.
         const fn nibble(q: usize, flip: bool) -> usize {
             let (t, c) = (q / 3, q % 3);
             if flip && q < 12 && c > 0 {
