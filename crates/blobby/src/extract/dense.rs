@@ -1918,52 +1918,65 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
     k: usize,
     out: &mut O,
 ) -> u64 {
+    let row = CellRow {
+        nodes,
+        frame,
+        rule,
+        rows,
+        sbase,
+        j,
+        k,
+    };
     #[cfg(target_arch = "x86_64")]
     if simd::available() {
         #[allow(unsafe_code)]
         // SAFETY: the CPU has the features `emit_row_v4` is compiled for.
-        return unsafe {
-            emit_row_v4::<FLIP, N, O>(nodes, frame, cell, rule, rows, sbase, j, k, out)
-        };
+        return unsafe { emit_row_v4::<FLIP, N, O>(row, cell, out) };
     }
-    emit_row_with::<FLIP, false, N, O>(nodes, frame, cell, rule, rows, sbase, j, k, out)
+    emit_row_with::<FLIP, false, N, O>(row, cell, out)
+}
+
+/// What [`emit_row`] is given of a cell row, passed on whole to the code it chooses.
+struct CellRow<'a, N> {
+    nodes: &'a N,
+    frame: &'a Frame,
+    rule: CellRule,
+    rows: [&'a [u64]; 4],
+    sbase: [u32; 8],
+    j: usize,
+    k: usize,
 }
 
 /// [`emit_row`] compiled for AVX-512 (with its vector popcount), the inline
 /// triangulations' vertex numbers found by vector ranks and permutes ([`simd::corners`]).
 #[cfg(target_arch = "x86_64")]
-#[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx512f,avx512vpopcntdq")]
 fn emit_row_v4<const FLIP: bool, N: Nodes, O: CellOut>(
-    nodes: &N,
-    frame: &Frame,
+    row: CellRow<'_, N>,
     cell: &mut CellPolygons,
-    rule: CellRule,
-    rows: [&[u64]; 4],
-    sbase: [u32; 8],
-    j: usize,
-    k: usize,
     out: &mut O,
 ) -> u64 {
-    emit_row_with::<FLIP, true, N, O>(nodes, frame, cell, rule, rows, sbase, j, k, out)
+    emit_row_with::<FLIP, true, N, O>(row, cell, out)
 }
 
 /// The body of [`emit_row`]; with `SIMD` (only inside [`emit_row_v4`]) a cell with an
 /// inline triangulation of at most four triangles takes its corners' vertex numbers from
 /// [`simd::corners`].
-#[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn emit_row_with<const FLIP: bool, const SIMD: bool, N: Nodes, O: CellOut>(
-    nodes: &N,
-    frame: &Frame,
+    row: CellRow<'_, N>,
     cell: &mut CellPolygons,
-    rule: CellRule,
-    rows: [&[u64]; 4],
-    sbase: [u32; 8],
-    j: usize,
-    k: usize,
     out: &mut O,
 ) -> u64 {
+    let CellRow {
+        nodes,
+        frame,
+        rule,
+        rows,
+        sbase,
+        j,
+        k,
+    } = row;
     let nx = nodes.dims()[0];
     let ncells = nx - 1;
     let table = row_bits_table(rule, cell);
