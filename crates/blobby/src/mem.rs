@@ -17,6 +17,7 @@
 //! advice is not given ([`huge_pages_pay`]); docs/PERFORMANCE.md has the figures.
 
 use std::mem::MaybeUninit;
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Makes `vec` the concatenation of parts of `sizes` elements, which `write` fills in place
@@ -108,7 +109,7 @@ pub(crate) struct Part<'a, T> {
 
 impl<T: Copy> Part<'_, T> {
     /// The part's number of slots.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn len(&self) -> usize {
         self.slots.len()
     }
@@ -149,7 +150,7 @@ impl<T: Copy> Part<'_, T> {
     }
 
     /// The number of slots written: all of `[0, written())`.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn written(&self) -> usize {
         self.init
     }
@@ -158,6 +159,166 @@ impl<T: Copy> Part<'_, T> {
 impl<T> Drop for Part<'_, T> {
     fn drop(&mut self) {
         self.done.store(self.init, Ordering::Release);
+    }
+}
+
+/// Makes `vec` the concatenation of windows written in place (in parallel, through the
+/// [`Window`]s `write` is given), each from its start on: one of exactly `sizes[i]` elements
+/// for each size, then an open one with the rest of the vector's capacity (reserved by the
+/// caller, at least `sizes`' sum), past which it spills into a vector of its own, appended
+/// after. Where `mapped` still describes the vector's memory, the windows' slots inside it
+/// are not mapped again ([`Window::map_ahead`]). Returns what `write` returns and whether
+/// every sized window was written to its size exactly, no more and no less (where not, the
+/// slots it left are `T::default()`, the elements it spilled are lost).
+pub(crate) fn fill_windows<T: Copy + Default, R>(
+    vec: &mut Vec<T>,
+    mapped: Mapped,
+    sizes: &[usize],
+    write: impl FnOnce(Vec<Window<'_, T>>) -> R,
+) -> (R, bool) {
+    let mut mapped = mapped.elements(vec);
+    vec.clear();
+    let exact: usize = sizes.iter().sum();
+    vec.reserve_exact(exact);
+    advise_huge_pages(vec.spare_capacity_mut());
+    let n = sizes.len() + 1;
+    let done: Vec<AtomicUsize> = (0..n).map(|_| AtomicUsize::new(0)).collect();
+    let spill: Vec<Mutex<Vec<T>>> = (0..n).map(|_| Mutex::new(Vec::new())).collect();
+    let out = {
+        let mut rest = vec.spare_capacity_mut();
+        let open = rest.len() - exact;
+        let mut windows = Vec::with_capacity(n);
+        let mut base = 0;
+        for (q, &size) in sizes.iter().chain([&open]).enumerate() {
+            let (slots, after) = std::mem::take(&mut rest).split_at_mut(size);
+            rest = after;
+            windows.push(Window {
+                slots,
+                base,
+                len: 0,
+                over: Vec::new(),
+                mapped: mapped.min(size),
+                done: &done[q],
+                spill: &spill[q],
+            });
+            mapped = mapped.saturating_sub(size);
+            base += size;
+        }
+        // (The windows borrow `vec` only for this call: `R` cannot hold them.)
+        write(windows)
+    };
+    let slots = vec.spare_capacity_mut();
+    let mut at = 0;
+    let mut exactly = true;
+    for (q, &size) in sizes.iter().enumerate() {
+        let written = done[q].load(Ordering::Acquire);
+        exactly &= written == size;
+        for s in &mut slots[at + written.min(size)..at + size] {
+            s.write(T::default());
+        }
+        at += size;
+    }
+    let open = slots.len() - at;
+    let written = done[n - 1].load(Ordering::Acquire).min(open);
+    // SAFETY: the capacity is at least `at + open` (the slots split above), and every element
+    // below `at + written` is initialised: a window writes its slots only from its count of
+    // written elements on (`Window::push`, `Window::push_first`), so its slots `[0, count)`
+    // are written; the sized windows' slots past their counts were just written with
+    // `T::default()`, and the open window's count is at most its slots. The windows are gone:
+    // they borrowed `vec` for the call to `write` only.
+    #[allow(unsafe_code)]
+    unsafe {
+        vec.set_len(at + written);
+    }
+    let over = std::mem::take(&mut *spill[n - 1].lock().unwrap_or_else(|e| e.into_inner()));
+    vec.extend_from_slice(&over);
+    for s in &spill[..n - 1] {
+        exactly &= s.lock().is_ok_and(|s| s.is_empty());
+    }
+    (out, exactly)
+}
+
+/// One window of a vector being filled by [`fill_windows`]: elements pushed in order, into
+/// its slots while they last, then into a vector of its own.
+pub(crate) struct Window<'a, T> {
+    slots: &'a mut [MaybeUninit<T>],
+    /// The vector's index of the window's first element.
+    base: usize,
+    /// Elements pushed: all of slots `[0, len)` where within them, the rest in `over`.
+    len: usize,
+    over: Vec<T>,
+    /// Slots `[0, mapped)` lie in memory known to be mapped.
+    mapped: usize,
+    /// Where `len` and `over` are left when the window is dropped.
+    done: &'a AtomicUsize,
+    spill: &'a Mutex<Vec<T>>,
+}
+
+impl<T: Copy> Window<'_, T> {
+    /// The elements pushed.
+    #[inline]
+    pub(crate) fn len(&self) -> usize {
+        self.len
+    }
+
+    /// The vector's index of the next element pushed.
+    #[inline]
+    pub(crate) fn end(&self) -> usize {
+        self.base + self.len
+    }
+
+    /// Pushes `v`.
+    #[inline(always)]
+    pub(crate) fn push(&mut self, v: T) {
+        if let Some(s) = self.slots.get_mut(self.len) {
+            s.write(v);
+        } else {
+            self.over.push(v);
+        }
+        self.len += 1;
+    }
+
+    /// Pushes `vals[..n]` (`n <= M`): where `M` slots are free, by writing all `M` (those past
+    /// `n` are overwritten by the next pushes, or left past the end), one check for all.
+    #[inline(always)]
+    pub(crate) fn push_first<const M: usize>(&mut self, vals: [T; M], n: usize) {
+        debug_assert!(n <= M);
+        if let Some(s) = self.slots.get_mut(self.len..self.len + M) {
+            for (s, v) in s.iter_mut().zip(vals) {
+                s.write(v);
+            }
+            self.len += n;
+        } else {
+            for &v in &vals[..n] {
+                self.push(v);
+            }
+        }
+    }
+
+    /// Maps the window's memory ahead of its end ([`prefault`]), in place of a trap per 4 KiB
+    /// page as it is pushed onto: call between pushes.
+    #[inline]
+    pub(crate) fn map_ahead(&mut self) {
+        let window = MAP_AHEAD / std::mem::size_of::<T>().max(1);
+        if self.len + window <= self.mapped {
+            return;
+        }
+        let from = self.mapped.max(self.len).min(self.slots.len());
+        let to = (from + 2 * window).min(self.slots.len());
+        if from < to {
+            prefault(&mut self.slots[from..to]);
+        }
+        self.mapped = to.max(self.len);
+    }
+}
+
+impl<T> Drop for Window<'_, T> {
+    fn drop(&mut self) {
+        self.done.store(self.len, Ordering::Release);
+        if !self.over.is_empty() {
+            let mut s = self.spill.lock().unwrap_or_else(|e| e.into_inner());
+            std::mem::swap(&mut *s, &mut self.over);
+        }
     }
 }
 
@@ -202,60 +363,8 @@ impl Mapped {
     }
 }
 
-/// Maps a growing vector's memory a window ahead of its end ([`prefault`]), in place of a
-/// trap per 4 KiB page as it is pushed onto: call [`Ahead::keep`] between pushes.
-#[derive(Default)]
-pub(crate) struct Ahead {
-    /// The vector's memory, and how far into it is mapped (elements).
-    at: usize,
-    upto: usize,
-}
-
-impl Ahead {
-    /// For a vector whose memory is mapped as `mapped` says: nothing is mapped again there.
-    pub(crate) fn after(mapped: Mapped) -> Ahead {
-        Ahead {
-            at: mapped.at,
-            upto: mapped.len,
-        }
-    }
-
-    /// Bytes mapped ahead at a time.
-    const WINDOW: usize = 64 << 10;
-
-    /// Maps the next window of `v`'s room (within its capacity) once its end is within one
-    /// window of what is mapped.
-    #[inline]
-    pub(crate) fn keep<T>(&mut self, v: &mut Vec<T>) {
-        let size = std::mem::size_of::<T>().max(1);
-        let window = Self::WINDOW / size;
-        if v.as_ptr() as usize != self.at {
-            // A new allocation: what is past its end is not mapped.
-            self.at = v.as_ptr() as usize;
-            self.upto = v.len();
-        }
-        if v.len() + window <= self.upto {
-            return;
-        }
-        let from = self.upto.max(v.len()) - v.len();
-        let spare = v.spare_capacity_mut();
-        let to = (from + 2 * window).min(spare.len());
-        if from < to {
-            prefault(&mut spare[from..to]);
-        }
-        self.upto = v.len() + to.max(from);
-    }
-}
-
-/// `n` zeros (`T::default()`), their memory mapped in one call ([`prefault`]) before they
-/// are written, where `vec![0; n]` would take pages cleared by the kernel one trap at a time
-/// as they are first written.
-pub(crate) fn zeroed<T: Copy + Default>(n: usize) -> Vec<T> {
-    let mut v = Vec::with_capacity(n);
-    prefault(v.spare_capacity_mut());
-    v.resize(n, T::default());
-    v
-}
+/// Bytes a [`Window`] maps ahead of its end at a time.
+const MAP_AHEAD: usize = 64 << 10;
 
 /// Asks the kernel to back the 2 MiB-aligned part of `v` with huge pages when it is first
 /// touched, where they pay ([`huge_pages_pay`]; Linux only). Contents are unchanged; pages
@@ -481,33 +590,55 @@ mod tests {
         assert!((0..5000).all(|q| v[1005 + q] == (20_000 + q) as u32));
     }
 
-    /// `zeroed` gives zeros whatever the memory held before (freed memory used again), large
-    /// (mapped ahead) and small.
-    /// Mapping ahead of a growing vector leaves what is pushed as it is, through reallocations
-    /// and from an empty vector on.
+    /// Windows of exact sizes and an open one, filled in parallel, make one vector in order;
+    /// the open one's elements past the capacity follow; a sized window written short or
+    /// long is reported, its vector still whole.
     #[test]
-    fn mapping_ahead_keeps_what_is_pushed() {
-        let mut ahead = super::Ahead::default();
-        let mut v: Vec<[u32; 3]> = Vec::new();
-        for i in 0..300_000u32 {
-            ahead.keep(&mut v);
-            v.push([i, i + 1, i ^ 5]);
+    fn windows_make_one_vector() {
+        use super::{Mapped, fill_windows};
+        use rayon::prelude::*;
+        for (room, capacity) in [(0usize, 0usize), (3, 100), (5000, 20_000)] {
+            let mut v: Vec<u32> = Vec::with_capacity(capacity);
+            v.extend(0..capacity.min(7) as u32);
+            let sizes = [1000usize, 0, 2500];
+            let total = 1000 + 2500 + room;
+            let mapped = Mapped::of(&v);
+            let ((), exact) = fill_windows(&mut v, mapped, &sizes, |windows| {
+                windows.into_par_iter().enumerate().for_each(|(q, mut w)| {
+                    let (from, n) = [(0, 1000), (1000, 0), (1000, 2500), (3500, room)][q];
+                    let mut i = 0;
+                    while i < n {
+                        w.map_ahead();
+                        if i + 4 <= n && i % 3 == 0 {
+                            let x = (from + i) as u32;
+                            w.push_first([x, x + 1, x + 2, 77], 3);
+                            i += 3;
+                        } else {
+                            w.push((from + i) as u32);
+                            i += 1;
+                        }
+                        assert_eq!(w.end(), from + i);
+                    }
+                })
+            });
+            assert!(exact);
+            assert_eq!(v.len(), total);
+            assert!(v.iter().enumerate().all(|(i, &x)| x == i as u32), "{room}");
         }
-        assert!(v.iter().enumerate().all(|(i, t)| {
-            let i = i as u32;
-            *t == [i, i + 1, i ^ 5]
-        }));
-    }
-
-    #[test]
-    fn zeroed_vectors_are_zero() {
-        for n in [0usize, 1, 1000, 300_001] {
-            drop(vec![u32::MAX; n]);
-            let v = super::zeroed::<u32>(n);
-            assert_eq!(v.len(), n);
-            assert!(v.iter().all(|&x| x == 0), "{n}");
-            let w = super::zeroed::<[u32; 3]>(n);
-            assert!(w.iter().all(|&x| x == [0; 3]), "{n}");
+        // Short and long sized windows.
+        for (n, want) in [(9usize, false), (10, true), (11, false)] {
+            let mut v: Vec<u32> = Vec::new();
+            let ((), exact) = fill_windows(&mut v, Mapped::default(), &[10], |mut w| {
+                for i in 0..n {
+                    w[0].push(i as u32);
+                }
+                w[1].push(99);
+            });
+            assert_eq!(exact, want, "{n}");
+            let mut expect: Vec<u32> = (0..n.min(10) as u32).collect();
+            expect.resize(10, 0);
+            expect.push(99);
+            assert_eq!(v, expect);
         }
     }
 

@@ -1,23 +1,23 @@
 //! Extraction from dense node arrays, in passes over rows of nodes, in the manner of Flying
-//! Edges (Schroeder, Maynard and Geveci, 2015):
+//! Edges (Schroeder, Maynard and Geveci, 2015), the slabs taken in one part per thread (runs
+//! of slabs of about equal work, by a sampled estimate):
 //!
-//! 1. **Classify, place and count**, in one pass over the samples. Every node row becomes a
-//!    bit set (bit `i` set when node `i` is inside), one bit per node, read straight from the
-//!    source's own storage. The crossing parameter of each crossed edge is taken while its
-//!    samples are in cache: the first group of slabs places the vertex at once, straight into
-//!    the mesh's array, the other groups (on more threads) keep the parameter for pass 2.
-//!    Where each node row's runs of x, y and z vertices start is recorded, and the triangles
-//!    and added vertices of each cell row are counted once its four node rows are classified:
-//!    on one thread they are written there and then, into the mesh's array (the slab's last
-//!    cell layer once its vertices are all placed; added vertices numbered after the edge
-//!    vertices once those are counted). Prefix sums give every slab its first vertex and
-//!    first triangle, so the mesh's arrays are sized once, exactly.
-//! 2. **Generate.** Each slab of the later groups writes its vertices from their parameters
-//!    into its own part of the output (in the order pass 1 found them: per node row read, its
-//!    x edges, the y edges of the row before, the z edges of the row one layer back), then
-//!    every slab its triangles (on more than one thread). A cell finds the vertex of each of
-//!    its edges by rank (its row's run start plus the popcount of the crossed edges before it
-//!    in the row): no map from edges to vertices, no merge, no locks.
+//! 1. **Count** (more than one part): the slabs of every part but the last, in parallel.
+//!    Every node row becomes a bit set (bit `i` set when node `i` is inside), read straight
+//!    from the source's own storage, kept for pass 2; from the bits, each slab's edge
+//!    vertices and its cells' triangles are counted. Prefix sums give every part its first
+//!    vertex and first triangle: its windows of the mesh's arrays, sized once, exactly (the
+//!    last part's open, with room for what the estimate expects; what does not fit is
+//!    appended after).
+//! 2. **Write**, every part in parallel, slab after slab, in one pass: the bits of each node
+//!    row (kept, or classified now), the vertex of each crossed edge placed while its samples
+//!    are in cache, straight into the part's window, and the triangles of each cell row once
+//!    its four node rows are classified (the slab's last cell layer once its vertices are all
+//!    placed). A cell finds the vertex of each of its edges by rank (its row's run start plus
+//!    the popcount of the crossed edges before it in the row): no map from edges to
+//!    vertices, no merge, no locks. Added vertices (Marching Cubes 33's interior points)
+//!    follow every edge vertex, part after part; their triangle corners are numbered once
+//!    the edge vertices are counted.
 //!
 //! Cells use the same rule as everywhere else ([`super::cell`]): the triangulations that the
 //! faces alone decide are cached by sign configuration and face decisions; the rest (interior
@@ -29,7 +29,7 @@ use super::cell::{CellPolygons, CellRule, centre};
 use super::{ExtractError, ExtractOptions, ExtractStats, Method, NormalMode};
 use crate::grid::{EDGES, Grid3, GridError, human_bytes};
 use crate::mem::Mapped;
-use crate::mem::Part;
+use crate::mem::Window;
 use crate::mesh::Mesh;
 use glam::{DMat3, DVec3, Vec3};
 use rayon::prelude::*;
@@ -49,6 +49,12 @@ pub(crate) trait Nodes: Sync {
     /// bits past the row's end clear); false when a value cannot be meshed (not finite, or
     /// beyond what 32-bit floats hold).
     fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool;
+    /// Asks the cache for what [`Nodes::classify`] of row `(j, k)` would ask for ahead, where
+    /// the row's bits are known without it.
+    #[inline]
+    fn prefetch(&self, j: usize, k: usize) {
+        let _ = (j, k);
+    }
     /// The value of node `(i, j, k)` (inside the grid), relative to the level. Its sign must
     /// agree with [`Nodes::classify`]: negative exactly where the bit is set.
     fn rel(&self, i: usize, j: usize, k: usize) -> f32;
@@ -284,6 +290,12 @@ impl Nodes for RelNodes<'_> {
         self.dims
     }
 
+    #[inline]
+    fn prefetch(&self, j: usize, k: usize) {
+        let nx = self.dims[0];
+        prefetch_row_ahead(self.values, (j + self.dims[1] * k) * nx, nx);
+    }
+
     fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool {
         let nx = self.dims[0];
         let at = (j + self.dims[1] * k) * nx;
@@ -349,62 +361,6 @@ const CORNER_ROW: [(usize, usize); 8] = {
 
 thread_local! {
     static CELL: RefCell<CellPolygons> = RefCell::new(CellPolygons::default());
-}
-
-/// The shared state of one extraction.
-struct Ctx<'a, N: Nodes> {
-    nodes: &'a N,
-    dims: [usize; 3],
-    /// Words per node row.
-    words: usize,
-    /// Inside bits of the rows that hold both signs, per slab, in row order.
-    slab_bits: Vec<Vec<u64>>,
-    /// Per node row: its place among its slab's rows with both signs.
-    offsets: Vec<u32>,
-    /// The bits of a row all outside and of a row all inside.
-    zeros: Vec<u64>,
-    ones: Vec<u64>,
-    /// Per node row: 0 all outside, 1 all inside, 2 both.
-    state: Vec<u8>,
-    rule: CellRule,
-}
-
-impl<N: Nodes> Ctx<'_, N> {
-    #[inline]
-    fn row(&self, j: usize, k: usize) -> &[u64] {
-        let r = j + self.dims[1] * k;
-        match self.state[r] {
-            0 => &self.zeros,
-            1 => &self.ones,
-            _ => &self.slab_bits[k / SLAB][self.offsets[r] as usize * self.words..][..self.words],
-        }
-    }
-
-    /// Whether the four node rows of cell row `(j, k)` hold both signs.
-    #[inline]
-    fn cell_row_mixed(&self, j: usize, k: usize) -> bool {
-        let ny = self.dims[1];
-        let r = j + ny * k;
-        let s = [
-            self.state[r],
-            self.state[r + 1],
-            self.state[r + ny],
-            self.state[r + ny + 1],
-        ];
-        !(s[0] != 2 && s.iter().all(|&x| x == s[0]))
-    }
-
-    /// The four node rows of cell row `(j, k)`: `(j, k)`, `(j + 1, k)`, `(j, k + 1)`,
-    /// `(j + 1, k + 1)`.
-    #[inline]
-    fn cell_rows(&self, j: usize, k: usize) -> [&[u64]; 4] {
-        [
-            self.row(j, k),
-            self.row(j + 1, k),
-            self.row(j, k + 1),
-            self.row(j + 1, k + 1),
-        ]
-    }
 }
 
 /// Word `w` of a cell row: the words of its four node rows, and what a cell needs of the
@@ -537,26 +493,6 @@ fn row_bits_table(rule: CellRule, cell: &mut CellPolygons) -> &'static [u64; 256
     &tables[(rule == CellRule::Classic) as usize]
 }
 
-/// Writes the first `n` triangles of the packed inline triangulation `w` (see
-/// [`CellPolygons::flat_word`]) into `out` from slot `at` on, each corner as its vertex
-/// number in `ids`;
-/// `FLIP` reverses them. Past the triangulation's count they are whatever the word's zero
-/// bits name, for the caller to overwrite.
-#[inline(always)]
-fn put_packed<const FLIP: bool>(
-    out: &mut Part<'_, [u32; 3]>,
-    at: usize,
-    n: usize,
-    w: u64,
-    ids: &[u32; IDS],
-) {
-    out.set_run(at, n, |t| {
-        let c = w >> (4 + 12 * t);
-        let g = [c, c >> 4, c >> 8].map(|x| ids[(x & 15) as usize]);
-        if FLIP { [g[0], g[2], g[1]] } else { g }
-    });
-}
-
 /// Where the nodes lie: world position `origin + axes * (i, j, k)`.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct Frame {
@@ -601,60 +537,28 @@ impl Frame {
     }
 }
 
-/// The edge vertices of a group of slabs, slab after slab, each slab's in the order the
-/// classifying pass finds them (see [`extract_nodes_into`]): where the group is `direct`,
-/// their positions and (when wanted) normals, else their crossing parameters, for the
-/// vertex pass.
-#[derive(Default)]
-struct GroupVertices {
-    direct: bool,
-    pos: Vec<[f32; 3]>,
-    nrm: Vec<[f32; 3]>,
-    ts: Vec<f32>,
-    /// Where the group is direct, the triangles and added vertices written in the
-    /// classifying pass (see [`VecOut`]).
-    tris: Vec<[u32; 3]>,
+/// A part's windows of the mesh's arrays, which its slabs write one after another: edge
+/// vertices' positions and (when wanted) normals, and triangles; and its added vertices,
+/// numbered after every edge vertex (see [`WinOut`]).
+struct PartVertices<'a> {
+    pos: Window<'a, [f32; 3]>,
+    nrm: Window<'a, [f32; 3]>,
+    tris: Window<'a, [u32; 3]>,
+    /// Whether normals are written.
+    normals: bool,
     xpos: Vec<[f32; 3]>,
     fix: Vec<usize>,
-    /// Where the growing arrays (positions, normals, triangles) are mapped ahead.
-    ahead: [crate::mem::Ahead; 3],
 }
 
-impl GroupVertices {
-    /// The vertices held.
-    #[inline]
-    fn len(&self) -> usize {
-        if self.direct {
-            self.pos.len()
-        } else {
-            self.ts.len()
-        }
-    }
-
-    /// Where direct, maps the growing arrays' memory a window ahead of their ends.
+impl PartVertices<'_> {
+    /// Maps the windows' memory ahead of their ends.
     #[inline]
     fn map_ahead(&mut self) {
-        if self.direct {
-            self.ahead[0].keep(&mut self.pos);
-            self.ahead[1].keep(&mut self.nrm);
-            self.ahead[2].keep(&mut self.tris);
+        self.pos.map_ahead();
+        if self.normals {
+            self.nrm.map_ahead();
         }
-    }
-
-    /// Asks for huge pages for the arrays' room past their ends when they have grown since
-    /// their capacities were `advised` (then updated).
-    fn advise_grown(&mut self, advised: &mut [usize; 2]) {
-        if self.direct {
-            for (v, a) in [&mut self.pos, &mut self.nrm].into_iter().zip(advised) {
-                if v.capacity() != *a {
-                    *a = v.capacity();
-                    crate::mem::advise_huge_pages(v.spare_capacity_mut());
-                }
-            }
-        } else if self.ts.capacity() != advised[0] {
-            advised[0] = self.ts.capacity();
-            crate::mem::advise_huge_pages(self.ts.spare_capacity_mut());
-        }
+        self.tris.map_ahead();
     }
 }
 
@@ -724,11 +628,7 @@ impl<N: Nodes> Placer<'_, N> {
     /// Pushes onto `v` the vertex at parameter `t` on the edge along axis `A` from node
     /// `(i, j, k)` (its parameter, where `v` is not direct).
     #[inline(always)]
-    fn push<const A: usize>(&self, v: &mut GroupVertices, i: usize, j: usize, k: usize, t: f32) {
-        if !v.direct {
-            v.ts.push(t);
-            return;
-        }
+    fn push<const A: usize>(&self, v: &mut PartVertices, i: usize, j: usize, k: usize, t: f32) {
         v.pos.push(crossing::<A>(self.frame, i, j, k, t));
         if let Some(map) = self.normals {
             v.nrm.push(self.normal::<A>(map, i, j, k, t));
@@ -759,7 +659,7 @@ impl<N: Nodes> Placer<'_, N> {
     #[allow(clippy::too_many_arguments)]
     fn push_between<const A: usize>(
         &self,
-        v: &mut GroupVertices,
+        v: &mut PartVertices,
         a: &[u64],
         b: &[u64],
         j: usize,
@@ -823,12 +723,19 @@ fn slab_row<'a>(
 
 /// An estimate of the edge vertices of `nodes` (inside bits of rows of `words` words): the
 /// crossed edges along x, y and z from 512 node rows (and the rows after them along y and
-/// z), scaled to all rows. The rows' `(j, k)` follow a low-discrepancy sequence (Roberts'
-/// R2), so that a surface repeating along y or z is not sampled at a few phases only, nor
-/// along one line of them; taken in parallel. For sizing arrays, not a bound (0 when a
-/// value cannot be meshed).
+/// z), scaled to all rows. For sizing arrays, not a bound (0 when a value cannot be meshed).
+#[cfg(test)]
 fn estimate_vertices<N: Nodes>(nodes: &N, words: usize) -> f64 {
-    const SAMPLES: usize = 512;
+    estimate_slab_vertices(nodes, words, 512).map_or(0.0, |v| v.iter().sum())
+}
+
+/// An estimate of the edge vertices of each slab of `nodes` (inside bits of rows of `words`
+/// words): the crossed edges along x, y and z from `samples` node rows (and the rows after
+/// them along y and z), scaled to all rows. The rows' `(j, k)` follow a low-discrepancy
+/// sequence (Roberts' R2), so that a surface repeating along y or z is not sampled at a few
+/// phases only, nor along one line of them; taken in parallel. For sizing arrays and
+/// splitting work, not a bound; `None` when a sampled value cannot be meshed.
+fn estimate_slab_vertices<N: Nodes>(nodes: &N, words: usize, samples: usize) -> Option<Vec<f64>> {
     let [nx, ny, nz] = nodes.dims();
     let nrows = ny * nz;
     let crossed = |a: &[u64], b: &[u64]| -> u64 {
@@ -837,7 +744,7 @@ fn estimate_vertices<N: Nodes>(nodes: &N, words: usize) -> f64 {
             .map(|(a, b)| (a ^ b).count_ones() as u64)
             .sum()
     };
-    let sample = |rows: &mut [Vec<u64>; 3], q: usize| -> Option<u64> {
+    let sample = |rows: &mut [Vec<u64>; 3], q: usize| -> Option<(usize, u64)> {
         // The plastic number's powers: R2's steps.
         let (a, b) = (0.754_877_666_246_693, 0.569_840_290_998_053);
         let at = |step: f64, n: usize| {
@@ -857,18 +764,23 @@ fn estimate_vertices<N: Nodes>(nodes: &N, words: usize) -> f64 {
         if k + 1 < nz && nodes.classify(j, k + 1, along_z) {
             found += crossed(here, along_z);
         }
-        Some(found)
+        Some((k / SLAB, found))
     };
-    let samples = SAMPLES.min(nrows);
-    let found: Option<u64> = (0..samples)
+    let samples = samples.min(nrows).max(1);
+    let found: Option<Vec<(usize, u64)>> = (0..samples)
         .into_par_iter()
         .with_min_len(64)
         .map_init(
             || [vec![0u64; words], vec![0u64; words], vec![0u64; words]],
             sample,
         )
-        .try_reduce(|| 0, |a, b| Some(a + b));
-    found.map_or(0.0, |f| f as f64 * nrows as f64 / samples.max(1) as f64)
+        .collect();
+    let scale = nrows as f64 / samples as f64;
+    let mut per_slab = vec![0.0; nz.div_ceil(SLAB)];
+    for (s, f) in found? {
+        per_slab[s] += f as f64 * scale;
+    }
+    Some(per_slab)
 }
 
 /// Per-slab results of the counting pass.
@@ -878,11 +790,6 @@ struct SlabCount {
     extra: u64,
     cells: u64,
     rows_vertices: u64,
-    /// Vertices on the grid's outer faces.
-    boundary: u64,
-    /// The first cell layer whose triangles are left to pass 2 (those before it were
-    /// written in pass 1); `tris` and `extra` count those left.
-    cells_from: usize,
 }
 
 /// The corner values of cell `(i, j, k)`, in [`crate::grid::CORNERS`] order.
@@ -961,31 +868,53 @@ fn count_cells<N: Nodes>(
 /// Extracts the zero set of `nodes`, placed by `frame` (a mirrored frame keeps triangles
 /// outward; normals are transformed by the inverse transpose), into `mesh`, whose arrays are
 /// replaced (their memory used again where large enough); after an error its contents are
-/// unspecified.
+/// unspecified. The slabs are taken in as many parts as there are threads.
 pub(crate) fn extract_nodes_into<N: Nodes>(
     nodes: &N,
     frame: &Frame,
     opts: &ExtractOptions,
     mesh: &mut Mesh,
 ) -> Result<ExtractStats, DenseError> {
+    let threads = rayon::current_num_threads().max(1);
+    extract_in_parts(nodes, frame, opts, mesh, threads, ROOM)
+}
+
+/// The last part's room: this many times the edge vertices the estimate expects of it (and
+/// twice as many triangles). Room past what is written costs no memory: its pages are never
+/// touched.
+const ROOM: f64 = 1.25;
+
+/// A node row's share of a slab's work, counted in edge vertices, for splitting slabs into
+/// parts of equal work (measured on the gyroid: about 90 ns a row of 256 nodes against 25 ns
+/// a vertex with its cells).
+const ROW_WORK: f64 = 4.0;
+
+/// [`extract_nodes_into`] with the slabs in `parts` parts (at most one per slab), the last
+/// with room for `room` times the edge vertices the estimate expects of it.
+fn extract_in_parts<N: Nodes>(
+    nodes: &N,
+    frame: &Frame,
+    opts: &ExtractOptions,
+    mesh: &mut Mesh,
+    parts: usize,
+    room: f64,
+) -> Result<ExtractStats, DenseError> {
     let dims = nodes.dims();
     let [nx, ny, nz] = dims;
     let flip = frame.axes.determinant() < 0.0;
     let normal_map = frame.axes.inverse().transpose();
     let with_normals = matches!(opts.normals, NormalMode::Gradient | NormalMode::Grid);
-    let place = Placer {
-        nodes,
-        frame,
-        normals: with_normals.then_some(&normal_map),
-    };
     let rule = match opts.method {
         Method::Mc33 => CellRule::Mc33,
         Method::Classic => CellRule::Classic,
     };
     let words = nx.div_ceil(64);
-    let nrows = ny * nz;
-    // Bits, row states, offsets and starts, before anything is allocated.
-    let book = nrows as f64 * (words as f64 * 8.0 + 1.0 + 4.0 + 12.0);
+    let slab_rows = ny * SLAB;
+    let nslabs = nz.div_ceil(SLAB);
+    let parts = parts.clamp(1, nslabs);
+    // A slab's bits (and the next slab's first layer), row states, offsets and starts, for
+    // each part, and the bits the counting pass keeps, before anything is allocated.
+    let book = (parts * (slab_rows + ny) + ny * nz) as f64 * (words as f64 * 8.0 + 17.0);
     if book > opts.memory_limit as f64 {
         return Err(ExtractError::Grid(GridError::TooLarge {
             dims: dims.map(|d| d as u64),
@@ -994,48 +923,6 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
         })
         .into());
     }
-    let cancelled = || {
-        opts.cancel
-            .as_ref()
-            .is_some_and(|c| c.load(Ordering::Relaxed))
-    };
-
-    // Pass 1: classify, and place the vertex of every crossed edge while its samples are in
-    // cache (x and y edges from the row just read and the one before, z edges from the row
-    // one layer back); count the cells of each cell row once its node rows are classified.
-    // Each slab also classifies the next slab's first layer (into scratch) for its top z
-    // edges and cells. A slab's edge vertices are numbered in the order they are found: per
-    // node row just read, its x edges', the y edges' of the row before, the z edges' of the
-    // row one layer back; each node row's edges along each axis in one run, in order of `i`.
-    let sample_ns = AtomicU64::new(0);
-    let bad = AtomicBool::new(false);
-    let slab_rows = ny * SLAB;
-    let nslabs = nz.div_ceil(SLAB);
-    // Slabs are taken in groups (one on one thread, else a few per thread). The first places
-    // its vertices straight into the mesh's arrays (kept in place, their memory used again);
-    // the others keep their crossing parameters in one array each (a few large arrays, given
-    // back to the system when freed, rather than many small ones that stay in the process's
-    // heap while the mesh is written), for the vertex pass. The mesh does not depend on the
-    // grouping.
-    let threads = rayon::current_num_threads().max(1);
-    let group = if threads == 1 {
-        nslabs
-    } else {
-        nslabs.div_ceil(4 * threads)
-    }
-    .max(1);
-    let group_rows = slab_rows * group;
-    let ngroups = nslabs.div_ceil(group);
-    // In one group (one thread), every slab's triangles are written in pass 1 and nothing
-    // after it reads the rows' states, places, bits or runs' starts: one slab's worth of each
-    // serves slab after slab (a new process maps 450 pages fewer on blobs 256³, of its 3,000).
-    let scratch = ngroups == 1;
-    let book_rows = if scratch { slab_rows.min(nrows) } else { nrows };
-    let mut state = crate::mem::zeroed::<u8>(book_rows);
-    let mut offsets = crate::mem::zeroed::<u32>(book_rows);
-    // Per node row and axis: where the run of its edges' vertices starts, counted from its
-    // slab's first vertex (made the vertex number after pass 1).
-    let mut starts = crate::mem::zeroed::<[u32; 3]>(book_rows);
     let full_last = if nx % 64 == 0 {
         u64::MAX
     } else {
@@ -1044,332 +931,581 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
     let zeros = vec![0u64; words];
     let mut ones = vec![u64::MAX; words];
     ones[words - 1] = full_last;
-    let row_state = |row: &[u64]| -> u8 {
-        if row.iter().all(|&w| w == 0) {
-            0
-        } else if row[..words - 1].iter().all(|&w| w == u64::MAX) && row[words - 1] == full_last {
-            1
-        } else {
-            2
-        }
+    let sh = Shared {
+        nodes,
+        frame,
+        place: Placer {
+            nodes,
+            frame,
+            normals: with_normals.then_some(&normal_map),
+        },
+        opts,
+        rule,
+        flip,
+        uniform: [&zeros, &ones],
+        found: AtomicU64::new(0),
+        too_large: AtomicBool::new(false),
+        bad: AtomicBool::new(false),
+        done: AtomicU64::new(0),
+        steps: AtomicU64::new(nslabs as u64),
+        sample_ns: AtomicU64::new(0),
     };
-    // The bits of a row all outside and of a row all inside.
-    let uniform = [&zeros[..], &ones[..]];
-    let found = AtomicU64::new(0);
-    let too_large = AtomicBool::new(false);
-    let done = AtomicU64::new(0);
-    let mut verts: Vec<GroupVertices> = (0..ngroups)
-        .map(|g| GroupVertices {
-            direct: g == 0,
-            ..Default::default()
-        })
+
+    // The parts: runs of slabs of about equal work by the estimate (the rows, and the edge
+    // vertices sampled).
+    let samples = if parts > 1 { 1024 } else { 512 };
+    let Some(slab_vertices) = estimate_slab_vertices(nodes, words, samples) else {
+        return Err(DenseError::BadValue);
+    };
+    let work: Vec<f64> = (0..nslabs)
+        .map(|s| ((s * SLAB + SLAB).min(nz) - s * SLAB) as f64 * ny as f64 * ROW_WORK)
+        .zip(&slab_vertices)
+        .map(|(rows, v)| rows + v)
         .collect();
-    // What the mesh's arrays held (written, so mapped) before they are written over.
+    let bounds = split_work(&work, parts);
+    let counted = bounds[parts - 1];
+
+    // Pass 1: the slabs of every part but the last counted (edge vertices, triangles), in
+    // parallel, so that every part but the first knows its first vertex and triangle.
+    let count_ns = AtomicU64::new(0);
+    sh.steps.fetch_add(counted as u64, Ordering::Relaxed);
+    let counts: Option<Vec<(SlabCount, SlabBits)>> = (0..counted)
+        .into_par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(bits, states), s| {
+                if sh.cancelled() {
+                    return Some(Default::default());
+                }
+                let t0 = Instant::now();
+                let c = count_slab(&sh, s, bits, states);
+                count_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+                sh.step();
+                c
+            },
+        )
+        .collect();
+    let Some(counts) = counts else {
+        return Err(DenseError::BadValue);
+    };
+    let (counts, kept): (Vec<SlabCount>, Vec<SlabBits>) = counts.into_iter().unzip();
+    if sh.cancelled() {
+        return Err(ExtractError::Cancelled.into());
+    }
+    let per_part = |f: fn(&SlabCount) -> u64| -> Vec<usize> {
+        bounds[..parts]
+            .windows(2)
+            .map(|b| counts[b[0]..b[1]].iter().map(|c| f(c) as usize).sum())
+            .collect()
+    };
+    let vsizes = per_part(|c| c.rows_vertices);
+    let tsizes = per_part(|c| c.tris);
+    let (exact_v, exact_t) = (vsizes.iter().sum::<usize>(), tsizes.iter().sum::<usize>());
+    let counted_extra: u64 = counts.iter().map(|c| c.extra).sum();
+    if exact_v as u64 + counted_extra > u32::MAX as u64 {
+        return Err(ExtractError::TooManyVertices(exact_v as u64 + counted_extra).into());
+    }
+    let per_vertex = if with_normals { 24.0 } else { 12.0 };
+    let limit = opts.memory_limit as f64;
+    if (exact_v as f64 + counted_extra as f64) * per_vertex + exact_t as f64 * 12.0 > limit {
+        return Err(ExtractError::OutputTooLarge {
+            triangles: exact_t as u64,
+            limit: human_bytes(limit),
+        }
+        .into());
+    }
+
+    // Room for the vertices and triangles the counts give and the estimate expects of the
+    // last part. (Growing by doubling would move the mesh's arrays again and again, into
+    // memory never touched.) Where the room cannot be had or the estimate falls short, the
+    // last part's excess is appended after.
     let mapped = [
         Mapped::of(&mesh.positions),
         Mapped::of(&mesh.normals),
         Mapped::of(&mesh.triangles),
     ];
-    verts[0].ahead = mapped.map(crate::mem::Ahead::after);
     mesh.positions.clear();
     mesh.normals.clear();
     mesh.triangles.clear();
-    std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
-    std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
-    std::mem::swap(&mut verts[0].tris, &mut mesh.triangles);
-    // On one thread, room for the vertices and triangles the estimate expects, a quarter
-    // more. Growing by doubling alone moves the mesh's arrays again and again, and an array
-    // in the heap (arrays of a few megabytes are, in a process that freed such arrays before)
-    // is copied each time into memory never touched: a quarter of a one-thread extraction of
-    // blobs 256³ repeating in one process. Room past what is written costs no memory (its
-    // pages are never touched); where it cannot be had (or the estimate falls short), the
-    // arrays grow as before. (On more threads the groups' arrays are a few times smaller and
-    // were not seen to be copied.)
-    if ngroups == 1 {
-        let expected = estimate_vertices(nodes, words) * 1.25;
-        let room = |n: f64, size: usize| n.min(opts.memory_limit as f64 / size as f64) as usize;
-        let v = &mut verts[0];
-        let _ = v.pos.try_reserve_exact(room(expected, 12));
-        if with_normals {
-            let _ = v.nrm.try_reserve_exact(room(expected, 12));
-        }
-        let _ = v.tris.try_reserve_exact(room(2.0 * expected, 12));
+    let expected: f64 = slab_vertices[counted..].iter().sum::<f64>() * room;
+    let fit = |n: f64, size: f64| n.min(limit / size) as usize;
+    let room_v = fit(expected, per_vertex);
+    let _ = mesh.positions.try_reserve_exact(exact_v + room_v);
+    let nsizes = if with_normals {
+        let _ = mesh.normals.try_reserve_exact(exact_v + room_v);
+        vsizes.clone()
+    } else {
+        vec![0; vsizes.len()]
+    };
+    let _ = mesh
+        .triangles
+        .try_reserve_exact(exact_t + fit(2.0 * expected, 12.0));
+
+    // Pass 2: every part, in parallel, slab after slab, in one pass over its samples:
+    // classify each node row, place the vertex of every crossed edge while its samples are in
+    // cache (x and y edges from the row just read and the one before, z edges from the row
+    // one layer back), and write the triangles of each cell row once its four node rows are
+    // classified (those of a slab's last cell layer, which needs the next slab's first vertex
+    // numbers, once the slab's vertices are all placed). A slab's edge vertices are numbered
+    // in the order they are found: per node row just read, its x edges', the y edges' of the
+    // row before, the z edges' of the row one layer back; each node row's edges along each
+    // axis in one run, in order of `i`. Added vertices follow every edge vertex.
+    let ranges: Vec<std::ops::Range<usize>> = bounds.windows(2).map(|b| b[0]..b[1]).collect();
+    let (((outs, nrm_exact), tri_exact), pos_exact) =
+        crate::mem::fill_windows(&mut mesh.positions, mapped[0], &vsizes, |pos| {
+            crate::mem::fill_windows(&mut mesh.normals, mapped[1], &nsizes, |nrm| {
+                crate::mem::fill_windows(&mut mesh.triangles, mapped[2], &tsizes, |tris| {
+                    ranges
+                        .into_par_iter()
+                        .zip(pos)
+                        .zip(nrm)
+                        .zip(tris)
+                        .map(|(((slabs, pos), nrm), tris)| {
+                            let mut v = PartVertices {
+                                pos,
+                                nrm,
+                                tris,
+                                normals: with_normals,
+                                xpos: Vec::new(),
+                                fix: Vec::new(),
+                            };
+                            let (cells, boundary) = fused_part(&sh, slabs, &kept, &mut v);
+
+                            PartOut {
+                                xpos: v.xpos,
+                                fix: v.fix,
+                                cells,
+                                boundary,
+                            }
+                        })
+                        .collect::<Vec<PartOut>>()
+                })
+            })
+        });
+    if sh.bad.load(Ordering::Relaxed) {
+        return Err(DenseError::BadValue);
     }
-    type SlabOut = (Vec<u64>, SlabCount);
-    let pass1: Vec<Vec<SlabOut>> = state
-        .par_chunks_mut(group_rows)
-        .zip(offsets.par_chunks_mut(group_rows))
-        .zip(starts.par_chunks_mut(group_rows))
-        .zip(verts.par_iter_mut())
-        .enumerate()
-        .map(|(g, (((gst, goff), gstart), v))| {
-            // With `scratch`, the bits of the slab before (their memory used again).
-            let mut spare: Vec<u64> = Vec::new();
-            (g * group..((g + 1) * group).min(nslabs))
-                .enumerate()
-                .map(|(q, s)| {
-                    let rows = ((s * SLAB + SLAB).min(nz) - s * SLAB) * ny;
-                    let at = if scratch { 0 } else { q * slab_rows };
-                    let st = &mut gst[at..][..rows];
-                    let off = &mut goff[at..][..rows];
-                    let start = &mut gstart[at..][..rows];
-                    let t0 = Instant::now();
-                    // Room for every row of the slab at once: no copies as it fills, and the
-                    // pages of rows that are not stored are never touched.
-                    let mut mixed = std::mem::take(&mut spare);
-                    mixed.clear();
-                    mixed.reserve_exact(rows * words);
-                    let mut sc = SlabCount::default();
-                    // Vertices of earlier slabs of the group, and of this slab's reported.
-                    let before = v.len();
-                    let mut reported = 0u64;
-                    let mut advised = [0usize; 2];
-                    if cancelled() {
-                        return (mixed, sc);
+    if sh.too_large.load(Ordering::Relaxed) {
+        return Err(ExtractError::OutputTooLarge {
+            // Every vertex is in a triangle: at least a third as many triangles.
+            triangles: sh.found.load(Ordering::Relaxed) / 3,
+            limit: human_bytes(limit),
+        }
+        .into());
+    }
+    if sh.cancelled() {
+        return Err(ExtractError::Cancelled.into());
+    }
+    if !(pos_exact && nrm_exact && tri_exact) {
+        return Err(ExtractError::Input(
+            "internal error: the counting pass and the writing pass disagree".into(),
+        )
+        .into());
+    }
+
+    // The added vertices follow the edge vertices, part after part.
+    let edge_vertices = mesh.positions.len();
+    let extra_vertices: usize = outs.iter().map(|o| o.xpos.len()).sum();
+    let vertices = (edge_vertices + extra_vertices) as u64;
+    if vertices > u32::MAX as u64 {
+        return Err(ExtractError::TooManyVertices(vertices).into());
+    }
+    let triangles = mesh.triangles.len() as u64;
+    if vertices as f64 * per_vertex + triangles as f64 * 12.0 > limit {
+        return Err(ExtractError::OutputTooLarge {
+            triangles,
+            limit: human_bytes(limit),
+        }
+        .into());
+    }
+    let mut xbase = edge_vertices as u32;
+    for o in &outs {
+        for &f in &o.fix {
+            mesh.triangles[f / 3][f % 3] += xbase;
+        }
+        xbase += o.xpos.len() as u32;
+        mesh.positions.extend_from_slice(&o.xpos);
+    }
+    let t_normals = Instant::now();
+    match opts.normals {
+        NormalMode::None => {}
+        NormalMode::Faces => crate::mesh::face_normals_into(mesh),
+        _ => {
+            // The added vertices' normals, from the faces around them.
+            mesh.normals.resize(mesh.positions.len(), [0.0; 3]);
+            super::fill_zero_normals(&mesh.positions, &mesh.triangles, &mut mesh.normals);
+        }
+    }
+    let stats = ExtractStats {
+        cells: ((nx - 1) * (ny - 1) * (nz - 1)) as u64,
+        active_bricks: 0,
+        evaluated: (nx * ny * nz) as u64,
+        surface_cells: outs.iter().map(|o| o.cells).sum(),
+        sample_seconds: sh.sample_ns.load(Ordering::Relaxed) as f64 * 1e-9,
+        polygonize_seconds: count_ns.load(Ordering::Relaxed) as f64 * 1e-9,
+        merge_seconds: 0.0,
+        normals_seconds: t_normals.elapsed().as_secs_f64(),
+        row_passes: true,
+        boundary_crossings: outs.iter().map(|o| o.boundary).sum(),
+    };
+    Ok(stats)
+}
+
+/// Where `parts` runs of slabs of about equal `work` start, and where the last ends: the
+/// first slab of each part is the first whose middle lies past its share of the work; every
+/// part has a slab at least.
+fn split_work(work: &[f64], parts: usize) -> Vec<usize> {
+    let n = work.len();
+    let total: f64 = work.iter().sum();
+    let mut bounds = vec![0];
+    let (mut s, mut before) = (0, 0.0);
+    for p in 1..parts {
+        let goal = total * p as f64 / parts as f64;
+        while s < n && before + 0.5 * work[s] <= goal {
+            before += work[s];
+            s += 1;
+        }
+        let b = s.clamp(bounds[p - 1] + 1, n - (parts - p));
+        while s < b {
+            before += work[s];
+            s += 1;
+        }
+        while s > b {
+            s -= 1;
+            before -= work[s];
+        }
+        bounds.push(b);
+    }
+    bounds.push(n);
+    bounds
+}
+
+/// What the parts of one extraction share.
+struct Shared<'a, N: Nodes> {
+    nodes: &'a N,
+    frame: &'a Frame,
+    place: Placer<'a, N>,
+    opts: &'a ExtractOptions,
+    rule: CellRule,
+    flip: bool,
+    /// The bits of a row all outside and of a row all inside.
+    uniform: [&'a [u64]; 2],
+    /// Edge vertices written so far, by every part (for the memory limit).
+    found: AtomicU64,
+    too_large: AtomicBool,
+    /// A value that cannot be meshed was found.
+    bad: AtomicBool,
+    /// Steps done (slabs counted and slabs written), and in all.
+    done: AtomicU64,
+    steps: AtomicU64,
+    sample_ns: AtomicU64,
+}
+
+impl<N: Nodes> Shared<'_, N> {
+    #[inline]
+    fn cancelled(&self) -> bool {
+        self.opts
+            .cancel
+            .as_ref()
+            .is_some_and(|c| c.load(Ordering::Relaxed))
+    }
+
+    /// 0 for a row all outside, 1 all inside, 2 both.
+    #[inline]
+    fn row_state(&self, row: &[u64]) -> u8 {
+        if row == self.uniform[0] {
+            0
+        } else if row == self.uniform[1] {
+            1
+        } else {
+            2
+        }
+    }
+
+    /// One more step of progress.
+    fn step(&self) {
+        let d = self.done.fetch_add(1, Ordering::Relaxed) + 1;
+        if let Some(p) = &self.opts.progress {
+            p(d, self.steps.load(Ordering::Relaxed));
+        }
+    }
+}
+
+/// What a part leaves of its writing pass besides the mesh's arrays.
+struct PartOut {
+    /// The added vertices, and the triangle corners naming them (see [`WinOut`]).
+    xpos: Vec<[f32; 3]>,
+    fix: Vec<usize>,
+    /// Crossed cells, and vertices on the grid's outer faces.
+    cells: u64,
+    boundary: u64,
+}
+
+/// The inside bits of a slab's node rows, kept from the counting pass for the writing pass:
+/// per row its state (0 all outside, 1 all inside, 2 both), and for those with both signs,
+/// their place in `mixed`.
+#[derive(Default)]
+struct SlabBits {
+    st: Vec<u8>,
+    off: Vec<u32>,
+    mixed: Vec<u64>,
+}
+
+/// The edge vertices, triangles and added vertices of slab `s` (its node layers, and the next
+/// slab's first for its top z edges and cells), counted from its samples as the writing pass
+/// will write them, and the bits of its rows; `bits` and `states` are scratch. `None` where a
+/// value cannot be meshed.
+fn count_slab<N: Nodes>(
+    sh: &Shared<'_, N>,
+    s: usize,
+    bits: &mut Vec<u64>,
+    states: &mut Vec<u8>,
+) -> Option<(SlabCount, SlabBits)> {
+    let nodes = sh.nodes;
+    let [nx, ny, nz] = nodes.dims();
+    let words = nx.div_ceil(64);
+    let k0 = s * SLAB;
+    let k1 = (k0 + SLAB).min(nz);
+    let layers = k1 - k0 + (k1 < nz) as usize;
+    bits.resize(layers * ny * words, 0);
+    states.resize(layers * ny, 0);
+    for (r, row) in bits.chunks_exact_mut(words).enumerate() {
+        if !nodes.classify(r % ny, k0 + r / ny, row) {
+            sh.bad.store(true, Ordering::Relaxed);
+            return None;
+        }
+        states[r] = sh.row_state(row);
+    }
+    let row = |r: usize| &bits[r * words..][..words];
+    let own = (k1 - k0) * ny;
+    let mut kept = SlabBits {
+        st: states[..own].to_vec(),
+        off: vec![0; own],
+        mixed: Vec::new(),
+    };
+    let mixed = kept.st.iter().filter(|&&x| x == 2).count();
+    kept.mixed.reserve_exact(mixed * words);
+    for r in 0..own {
+        if states[r] == 2 {
+            kept.off[r] = (kept.mixed.len() / words) as u32;
+            kept.mixed.extend_from_slice(row(r));
+        }
+    }
+    let crossed = |a: usize, b: usize| -> u64 {
+        if states[a] != states[b] || states[a] == 2 {
+            let (a, b) = (row(a), row(b));
+            (0..words).map(|w| (a[w] ^ b[w]).count_ones() as u64).sum()
+        } else {
+            0
+        }
+    };
+    let mut sc = SlabCount::default();
+    for r in 0..(k1 - k0) * ny {
+        if states[r] == 2 {
+            let x = row(r);
+            sc.rows_vertices += (0..words)
+                .map(|w| x_edge_word(x, w, nx).count_ones() as u64)
+                .sum::<u64>();
+        }
+        if r % ny > 0 {
+            sc.rows_vertices += crossed(r - 1, r);
+        }
+    }
+    for r in ny..layers * ny {
+        sc.rows_vertices += crossed(r - ny, r);
+    }
+    CELL.with(|cell| {
+        let mut cell = cell.borrow_mut();
+        for k in 0..layers - 1 {
+            for j in 0..ny - 1 {
+                let r = k * ny + j;
+                let quad = [r, r + 1, r + ny, r + ny + 1];
+                let st = quad.map(|r| states[r]);
+                if st[0] != 2 && st.iter().all(|&x| x == st[0]) {
+                    continue;
+                }
+                let rows = quad.map(row);
+                count_cells(nodes, &mut cell, sh.rule, rows, j, k0 + k, &mut sc);
+            }
+        }
+    });
+    Some((sc, kept))
+}
+
+/// Writes the vertices and triangles of the slabs `slabs` into `v`, slab after slab, in one
+/// pass over their samples (see [`extract_in_parts`]), the vertices numbered from
+/// `v.pos.end()` on; the bits of the rows of slab `s` are `kept[s]` where the counting pass
+/// kept them. Returns the crossed cells and the vertices on the grid's outer faces.
+fn fused_part<N: Nodes>(
+    sh: &Shared<'_, N>,
+    slabs: std::ops::Range<usize>,
+    kept: &[SlabBits],
+    v: &mut PartVertices<'_>,
+) -> (u64, u64) {
+    let nodes = sh.nodes;
+    let place = &sh.place;
+    let [nx, ny, nz] = nodes.dims();
+    let words = nx.div_ceil(64);
+    let slab_rows = ny * SLAB;
+    // One slab's row states, places among its rows with both signs, and starts of its runs
+    // of x, y and z vertices (counted from its first vertex), used slab after slab.
+    let mut st = vec![0u8; slab_rows];
+    let mut off = vec![0u32; slab_rows];
+    let mut start = vec![[0u32; 3]; slab_rows];
+    // The bits of its rows with both signs (room for all at once: no copies as it fills,
+    // and the pages of rows that are not stored are never touched).
+    let mut mixed: Vec<u64> = Vec::with_capacity(slab_rows * words);
+    // The next slab's first layer: bits and states by row, and the first vertex numbers of
+    // its rows' x and y edges.
+    let mut top_bits = vec![0u64; ny * words];
+    let mut top_state = vec![0u8; ny];
+    let (mut xs, mut ys) = (vec![0u32; ny], vec![0u32; ny]);
+    let mut cur = vec![0u64; words];
+    // The row before `cur` in its layer, and its state.
+    let mut prev = vec![0u64; words];
+    let (mut cells, mut boundary) = (0u64, 0u64);
+    // Vertices of this part added to `sh.found`.
+    let mut reported = 0u64;
+    let (flip, rule, frame) = (sh.flip, sh.rule, sh.frame);
+    CELL.with(|cell| {
+        let mut cell = cell.borrow_mut();
+        for s in slabs {
+            if sh.cancelled() {
+                return;
+            }
+            let t0 = Instant::now();
+            let k0 = s * SLAB;
+            let k1 = (k0 + SLAB).min(nz);
+            // The next slab's first layer is classified too, for this slab's top z edges
+            // and last cell layer.
+            let top = (k1 < nz) as usize;
+            mixed.clear();
+            // The number of the slab's first vertex.
+            let before = v.pos.end();
+            let mut prev_state = 0u8;
+            for k in k0..k1 + top {
+                // Stop once the vertices found so far (position and normal) would outgrow
+                // the memory limit.
+                let held = v.pos.len() as u64;
+                let total =
+                    sh.found.fetch_add(held - reported, Ordering::Relaxed) + (held - reported);
+                reported = held;
+                let tri_bytes = v.tris.len() as u64 * 12;
+                if total.saturating_mul(24).saturating_add(tri_bytes) > sh.opts.memory_limit
+                    || sh.too_large.load(Ordering::Relaxed)
+                {
+                    sh.too_large.store(true, Ordering::Relaxed);
+                    return;
+                }
+                if sh.bad.load(Ordering::Relaxed) {
+                    // Another part found a value that cannot be meshed.
+                    return;
+                }
+                // The bits of this layer, where the counting pass kept them.
+                let known = if k < k1 { kept.get(s) } else { kept.get(s + 1) };
+                let lr = if k < k1 { (k - k0) * ny } else { 0 };
+                for j in 0..ny {
+                    v.map_ahead();
+                    let cs = if let Some(b) = known {
+                        nodes.prefetch(j, k);
+                        let cs = b.st[lr + j];
+                        let row = slab_row(&b.st, &b.off, &b.mixed, sh.uniform, lr + j);
+                        cur.copy_from_slice(row);
+                        cs
+                    } else if nodes.classify(j, k, &mut cur) {
+                        sh.row_state(&cur)
+                    } else {
+                        // The extraction fails; cells must not see the value.
+                        sh.bad.store(true, Ordering::Relaxed);
+                        return;
+                    };
+                    let r = (k - k0) * ny + j;
+                    if k < k1 {
+                        st[r] = cs;
+                        if cs == 2 {
+                            off[r] = (mixed.len() / words) as u32;
+                            mixed.extend_from_slice(&cur);
+                        }
+                    } else {
+                        top_bits[j * words..][..words].copy_from_slice(&cur);
+                        top_state[j] = cs;
                     }
-                    let k0 = s * SLAB;
-                    let k1 = (k0 + SLAB).min(nz);
-                    // The next slab's first layer is classified too, for this slab's top z edges.
-                    let top = (k1 < nz) as usize;
-                    // On one thread (one group, slab after slab) the triangles are written here
-                    // too, those of the slab's last cell layer (which needs the next slab's
-                    // first vertex numbers) once its vertices are all placed. Not on more:
-                    // the first group's triangles would then be moved when the array grows to
-                    // take the others' (measured: 11 % slower on the gyroid, two threads).
-                    let cells_here = v.direct && ngroups == 1;
-                    let last_layer_after = cells_here && top == 1;
-                    sc.cells_from = if cells_here { k1 } else { k0 };
-                    // With `last_layer_after`, the next slab's first layer: bits and states
-                    // by row.
-                    let mut top_bits = Vec::new();
-                    let mut top_state = Vec::new();
-                    if last_layer_after {
-                        top_bits.resize(ny * words, 0u64);
-                        top_state.resize(ny, 0u8);
+                    // The bits of row `rr` of this slab, stored or uniform.
+                    let stored = |rr| slab_row(&st, &off, &mixed, sh.uniform, rr);
+                    // Vertices on the grid's outer faces: all those of a row lying on one
+                    // (seen across the edges' axis), else those on edges at the row's two
+                    // ends (none for x edges).
+                    let on_j = j == 0 || j + 1 == ny;
+                    let on_k = k == 0 || k + 1 == nz;
+                    let here_at = |v: &PartVertices| (v.pos.end() - before) as u32;
+                    if k < k1 {
+                        // x edges of this row.
+                        let here = nodes.row_rel(j, k);
+                        start[r][0] = here_at(v);
+                        if cs == 2 {
+                            for_each_bit(
+                                words,
+                                |w| x_edge_word(&cur, w, nx),
+                                |i| {
+                                    let t = param(here(i), here(i + 1));
+                                    place.push::<0>(v, i, j, k, t);
+                                },
+                            );
+                            if on_j || on_k {
+                                boundary += (here_at(v) - start[r][0]) as u64;
+                            }
+                        }
+                        // y edges of the row before.
+                        if j > 0 {
+                            start[r - 1][1] = here_at(v);
+                            if cs == 2 || st[r - 1] != cs {
+                                let back = nodes.row_rel(j - 1, k);
+                                let lower = stored(r - 1);
+                                place.push_between::<1>(v, lower, &cur, j - 1, k, back, &here);
+                                boundary += if on_k {
+                                    (here_at(v) - start[r - 1][1]) as u64
+                                } else {
+                                    ends_crossed(lower, &cur, nx)
+                                };
+                            }
+                        }
                     }
-                    let mut cur = vec![0u64; words];
-                    // The row before `cur` in its layer, and its state.
-                    let mut prev = vec![0u64; words];
-                    let mut prev_state = 0u8;
-                    CELL.with(|cell| {
-                        let mut cell = cell.borrow_mut();
-                        for k in k0..k1 + top {
-                            // Stop once the vertices found so far (position and normal) would
-                            // outgrow the memory limit.
-                            let held = v.len() - before;
-                            let total = found.fetch_add(held as u64 - reported, Ordering::Relaxed)
-                                + (held as u64 - reported);
-                            reported = held as u64;
-                            let tri_bytes = v.tris.len() as u64 * 12;
-                            if total.saturating_mul(24).saturating_add(tri_bytes)
-                                > opts.memory_limit
-                                || too_large.load(Ordering::Relaxed)
-                            {
-                                too_large.store(true, Ordering::Relaxed);
-                                break;
-                            }
-                            if bad.load(Ordering::Relaxed) {
-                                // Another slab found a value that cannot be meshed.
-                                break;
-                            }
-                            v.advise_grown(&mut advised);
-                            for j in 0..ny {
-                                v.map_ahead();
-                                if !nodes.classify(j, k, &mut cur) {
-                                    // The extraction fails; cells must not see the value.
-                                    bad.store(true, Ordering::Relaxed);
-                                    return;
-                                }
-                                let cs = row_state(&cur);
-                                let r = (k - k0) * ny + j;
-                                if k < k1 {
-                                    st[r] = cs;
-                                    if cs == 2 {
-                                        off[r] = (mixed.len() / words) as u32;
-                                        mixed.extend_from_slice(&cur);
-                                    }
-                                } else if last_layer_after {
-                                    top_bits[j * words..][..words].copy_from_slice(&cur);
-                                    top_state[j] = cs;
-                                }
-                                // The bits of row `rr` of this slab, stored or uniform.
-                                let stored = |rr| slab_row(st, off, &mixed, uniform, rr);
-                                // Vertices on the grid's outer faces: all those of a row
-                                // lying on one (seen across the edges' axis), else those on
-                                // edges at the row's two ends (none for x edges).
-                                let on_j = j == 0 || j + 1 == ny;
-                                let on_k = k == 0 || k + 1 == nz;
-                                let here_at = |v: &GroupVertices| (v.len() - before) as u32;
-                                if k < k1 {
-                                    // x edges of this row.
-                                    let here = nodes.row_rel(j, k);
-                                    start[r][0] = here_at(v);
-                                    if cs == 2 {
-                                        for_each_bit(
-                                            words,
-                                            |w| x_edge_word(&cur, w, nx),
-                                            |i| {
-                                                let t = param(here(i), here(i + 1));
-                                                place.push::<0>(v, i, j, k, t);
-                                            },
-                                        );
-                                        if on_j || on_k {
-                                            sc.boundary += (here_at(v) - start[r][0]) as u64;
-                                        }
-                                    }
-                                    // y edges of the row before.
-                                    if j > 0 {
-                                        start[r - 1][1] = here_at(v);
-                                        if cs == 2 || st[r - 1] != cs {
-                                            let back = nodes.row_rel(j - 1, k);
-                                            let lower = stored(r - 1);
-                                            place.push_between::<1>(
-                                                v,
-                                                lower,
-                                                &cur,
-                                                j - 1,
-                                                k,
-                                                back,
-                                                &here,
-                                            );
-                                            sc.boundary += if on_k {
-                                                (here_at(v) - start[r - 1][1]) as u64
-                                            } else {
-                                                ends_crossed(lower, &cur, nx)
-                                            };
-                                        }
-                                    }
-                                }
-                                // z edges of the row one layer back.
-                                if k > k0 {
-                                    let rb = r - ny;
-                                    start[rb][2] = here_at(v);
-                                    if cs == 2 || st[rb] != cs {
-                                        let (back, here) =
-                                            (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
-                                        let lower = stored(rb);
-                                        place.push_between::<2>(
-                                            v,
-                                            lower,
-                                            &cur,
-                                            j,
-                                            k - 1,
-                                            back,
-                                            here,
-                                        );
-                                        sc.boundary += if on_j {
-                                            (here_at(v) - start[rb][2]) as u64
-                                        } else {
-                                            ends_crossed(lower, &cur, nx)
-                                        };
-                                    }
-                                }
-                                // Triangles and added vertices of cell row (j - 1, k - 1), whose four
-                                // node rows are now classified.
-                                if k > k0 && j > 0 {
-                                    let r0 = r - ny - 1;
-                                    let states = [st[r0], st[r0 + 1], prev_state, cs];
-                                    if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
-                                        let rows =
-                                            [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
-                                        if cells_here && k < k1 {
-                                            // All twelve edges' vertices are placed.
-                                            let sbase = stream_bases(
-                                                |j, k| start[(k - k0) * ny + j],
-                                                j - 1,
-                                                k - 1,
-                                                before as u32,
-                                            );
-                                            let mut out = VecOut {
-                                                tris: &mut v.tris,
-                                                xpos: &mut v.xpos,
-                                                fix: &mut v.fix,
-                                            };
-                                            let (c, (j, k)) = (&mut cell, (j - 1, k - 1));
-                                            sc.cells += if flip {
-                                                emit_row::<true, N, _>(
-                                                    nodes, frame, c, rule, rows, sbase, j, k,
-                                                    &mut out,
-                                                )
-                                            } else {
-                                                emit_row::<false, N, _>(
-                                                    nodes, frame, c, rule, rows, sbase, j, k,
-                                                    &mut out,
-                                                )
-                                            };
-                                        } else if !cells_here {
-                                            count_cells(
-                                                nodes,
-                                                &mut cell,
-                                                rule,
-                                                rows,
-                                                j - 1,
-                                                k - 1,
-                                                &mut sc,
-                                            );
-                                        }
-                                    }
-                                }
-                                std::mem::swap(&mut cur, &mut prev);
-                                prev_state = cs;
-                            }
+                    // z edges of the row one layer back.
+                    if k > k0 {
+                        let rb = r - ny;
+                        start[rb][2] = here_at(v);
+                        if cs == 2 || st[rb] != cs {
+                            let (back, here) = (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
+                            let lower = stored(rb);
+                            place.push_between::<2>(v, lower, &cur, j, k - 1, back, here);
+                            boundary += if on_j {
+                                (here_at(v) - start[rb][2]) as u64
+                            } else {
+                                ends_crossed(lower, &cur, nx)
+                            };
                         }
-                        if !last_layer_after
-                            || bad.load(Ordering::Relaxed)
-                            || too_large.load(Ordering::Relaxed)
-                        {
-                            return;
-                        }
-                        // The last cell layer, now that the slab's vertices are all placed:
-                        // the next slab's first layer numbers its x and y edges' vertices
-                        // from here on, per row its x edges' then the y edges' of the row
-                        // before.
-                        let top_row = |j: usize| &top_bits[j * words..][..words];
-                        let mut xs = vec![0u32; ny];
-                        let mut ys = vec![0u32; ny];
-                        let mut at = v.len() as u32;
-                        for j in 0..ny {
-                            xs[j] = at;
-                            let row = top_row(j);
-                            at += (0..words)
-                                .map(|w| x_edge_word(row, w, nx).count_ones())
-                                .sum::<u32>();
-                            if j > 0 {
-                                ys[j - 1] = at;
-                                let lower = top_row(j - 1);
-                                at += (0..words)
-                                    .map(|w| (lower[w] ^ row[w]).count_ones())
-                                    .sum::<u32>();
-                            }
-                        }
-                        let k = k1 - 1;
-                        let mut out = VecOut {
-                            tris: &mut v.tris,
-                            xpos: &mut v.xpos,
-                            fix: &mut v.fix,
-                        };
-                        for j in 0..ny - 1 {
-                            let r0 = (k - k0) * ny + j;
-                            let states = [st[r0], st[r0 + 1], top_state[j], top_state[j + 1]];
-                            if states.iter().all(|&x| x == states[0]) && states[0] != 2 {
-                                continue;
-                            }
-                            let stored = |rr| slab_row(st, off, &mixed, uniform, rr);
-                            let rows = [stored(r0), stored(r0 + 1), top_row(j), top_row(j + 1)];
-                            let (a, b) = (start[r0], start[r0 + 1]);
-                            let at = before as u32;
-                            let sbase = [
-                                a[0] + at,
-                                b[0] + at,
-                                xs[j],
-                                xs[j + 1],
-                                a[1] + at,
-                                ys[j],
-                                a[2] + at,
-                                b[2] + at,
-                            ];
-                            let c = &mut cell;
-                            sc.cells += if flip {
+                    }
+                    // Triangles and added vertices of cell row (j - 1, k - 1), whose four
+                    // node rows are now classified and twelve edges' vertices placed (the
+                    // slab's last cell layer waits for the next slab's first vertex numbers).
+                    if k > k0 && k < k1 && j > 0 {
+                        let r0 = r - ny - 1;
+                        let states = [st[r0], st[r0 + 1], prev_state, cs];
+                        if states.iter().any(|&x| x != states[0]) || states[0] == 2 {
+                            let rows = [stored(r0), stored(r0 + 1), &prev[..], &cur[..]];
+                            let sbase = stream_bases(
+                                |j, k| start[(k - k0) * ny + j],
+                                j - 1,
+                                k - 1,
+                                before as u32,
+                            );
+                            let mut out = WinOut {
+                                tris: &mut v.tris,
+                                xpos: &mut v.xpos,
+                                fix: &mut v.fix,
+                            };
+                            let (c, (j, k)) = (&mut cell, (j - 1, k - 1));
+                            cells += if flip {
                                 emit_row::<true, N, _>(
                                     nodes, frame, c, rule, rows, sbase, j, k, &mut out,
                                 )
@@ -1379,363 +1515,71 @@ pub(crate) fn extract_nodes_into<N: Nodes>(
                                 )
                             };
                         }
-                    });
-                    sc.rows_vertices = (v.len() - before) as u64;
-                    // (Not shrunk: the pages of its room never written were never mapped, and
-                    // shrinking could move it into the heap, where freeing it would not give
-                    // its memory back while the triangles are written.)
-                    let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                    if let Some(p) = &opts.progress {
-                        p(d, 2 * nslabs as u64);
                     }
-                    sample_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                    if scratch {
-                        spare = mixed;
-                        (Vec::new(), sc)
+                    std::mem::swap(&mut cur, &mut prev);
+                    prev_state = cs;
+                }
+            }
+            if top == 1 {
+                // The last cell layer, now that the slab's vertices are all placed: the next
+                // slab's first layer numbers its x and y edges' vertices from here on, per
+                // row its x edges' then the y edges' of the row before.
+                let top_row = |j: usize| &top_bits[j * words..][..words];
+                let mut at = v.pos.end() as u32;
+                for j in 0..ny {
+                    xs[j] = at;
+                    let row = top_row(j);
+                    at += (0..words)
+                        .map(|w| x_edge_word(row, w, nx).count_ones())
+                        .sum::<u32>();
+                    if j > 0 {
+                        ys[j - 1] = at;
+                        let lower = top_row(j - 1);
+                        at += (0..words)
+                            .map(|w| (lower[w] ^ row[w]).count_ones())
+                            .sum::<u32>();
+                    }
+                }
+                let k = k1 - 1;
+                let mut out = WinOut {
+                    tris: &mut v.tris,
+                    xpos: &mut v.xpos,
+                    fix: &mut v.fix,
+                };
+                for j in 0..ny - 1 {
+                    let r0 = (k - k0) * ny + j;
+                    let states = [st[r0], st[r0 + 1], top_state[j], top_state[j + 1]];
+                    if states.iter().all(|&x| x == states[0]) && states[0] != 2 {
+                        continue;
+                    }
+                    let stored = |rr| slab_row(&st, &off, &mixed, sh.uniform, rr);
+                    let rows = [stored(r0), stored(r0 + 1), top_row(j), top_row(j + 1)];
+                    let (a, b) = (start[r0], start[r0 + 1]);
+                    let at = before as u32;
+                    let sbase = [
+                        a[0] + at,
+                        b[0] + at,
+                        xs[j],
+                        xs[j + 1],
+                        a[1] + at,
+                        ys[j],
+                        a[2] + at,
+                        b[2] + at,
+                    ];
+                    let c = &mut cell;
+                    cells += if flip {
+                        emit_row::<true, N, _>(nodes, frame, c, rule, rows, sbase, j, k, &mut out)
                     } else {
-                        (mixed, sc)
-                    }
-                })
-                .collect()
-        })
-        .collect();
-    let (slab_bits, slab_counts): (Vec<Vec<u64>>, Vec<SlabCount>) =
-        pass1.into_iter().flatten().unzip();
-    // The mesh's arrays are given back whatever happens next.
-    std::mem::swap(&mut verts[0].pos, &mut mesh.positions);
-    std::mem::swap(&mut verts[0].nrm, &mut mesh.normals);
-    std::mem::swap(&mut verts[0].tris, &mut mesh.triangles);
-    // The first group's added vertices, and the triangle corners naming them.
-    let first_extra = std::mem::take(&mut verts[0].xpos);
-    let fix = std::mem::take(&mut verts[0].fix);
-    if bad.load(Ordering::Relaxed) {
-        return Err(DenseError::BadValue);
-    }
-    if too_large.load(Ordering::Relaxed) {
-        return Err(ExtractError::OutputTooLarge {
-            // Every vertex is in a triangle: at least a third as many triangles.
-            triangles: found.load(Ordering::Relaxed) / 3,
-            limit: human_bytes(opts.memory_limit as f64),
-        }
-        .into());
-    }
-    if cancelled() {
-        return Err(ExtractError::Cancelled.into());
-    }
-    let mut ctx = Ctx {
-        nodes,
-        dims,
-        words,
-        slab_bits,
-        offsets,
-        zeros,
-        ones,
-        state,
-        rule,
-    };
-
-    let poly_ns = AtomicU64::new(0);
-    let edge_vertices: u64 = slab_counts.iter().map(|s| s.rows_vertices).sum();
-    let extra_vertices: u64 =
-        first_extra.len() as u64 + slab_counts.iter().map(|s| s.extra).sum::<u64>();
-    let triangles: u64 =
-        mesh.triangles.len() as u64 + slab_counts.iter().map(|s| s.tris).sum::<u64>();
-    let vertices = edge_vertices + extra_vertices;
-    if vertices > u32::MAX as u64 {
-        return Err(ExtractError::TooManyVertices(vertices).into());
-    }
-    let per_vertex = if opts.normals == NormalMode::None {
-        12
-    } else {
-        24
-    };
-    let out_bytes = vertices as f64 * per_vertex as f64 + triangles as f64 * 12.0;
-    if out_bytes > opts.memory_limit as f64 {
-        return Err(ExtractError::OutputTooLarge {
-            triangles,
-            limit: human_bytes(opts.memory_limit as f64),
-        }
-        .into());
-    }
-    // Vertex numbers: each slab's runs moved by the vertices of the slabs before it.
-    let slab_first: Vec<u32> = slab_counts
-        .iter()
-        .scan(0u32, |acc, c| {
-            let b = *acc;
-            *acc += c.rows_vertices as u32;
-            Some(b)
-        })
-        .collect();
-    starts
-        .par_chunks_mut(slab_rows)
-        .zip(&slab_first)
-        .for_each(|(rows, &first)| {
-            for s in rows.iter_mut().flatten() {
-                *s += first;
+                        emit_row::<false, N, _>(nodes, frame, c, rule, rows, sbase, j, k, &mut out)
+                    };
+                }
             }
-        });
-
-    // Pass 2: after the first group's vertices (in place in the mesh's arrays, their
-    // capacity kept), the other groups' vertices, slab by slab, from their crossing
-    // parameters; then every slab's added vertices; triangles into parts of the mesh's array
-    // (written in place, not cleared first). Normals (when wanted) the same, those of the
-    // added vertices left zero here.
-    let per_slab = |f: fn(&SlabCount) -> u64| slab_counts.iter().map(move |c| f(c) as usize);
-    let first_slabs = group.min(nslabs);
-    let pos_sizes: Vec<usize> = per_slab(|c| c.rows_vertices).skip(first_slabs).collect();
-    let nrm_sizes: Vec<usize> = if with_normals {
-        pos_sizes.clone()
-    } else {
-        vec![0; pos_sizes.len()]
-    };
-    let extra_sizes: Vec<usize> = per_slab(|c| c.extra).collect();
-    let tri_sizes: Vec<usize> = per_slab(|c| c.tris).collect();
-    // The added vertices follow the edge vertices: the first group's, then the others' by slab.
-    for &f in &fix {
-        mesh.triangles[f / 3][f % 3] += edge_vertices as u32;
-    }
-    let xbases: Vec<u32> = per_slab(|c| c.extra)
-        .scan(
-            (edge_vertices as usize + first_extra.len()) as u32,
-            |x, n| {
-                let b = *x;
-                *x += n as u32;
-                Some(b)
-            },
-        )
-        .collect();
-    // Per slab of the later groups: its crossing parameters.
-    let mut slab_ts: Vec<&[f32]> = Vec::with_capacity(nslabs - first_slabs);
-    for (g, v) in verts.iter().enumerate().skip(1) {
-        let mut rest = &v.ts[..];
-        for c in &slab_counts[g * group..((g + 1) * group).min(nslabs)] {
-            let (here, after) = rest.split_at(c.rows_vertices as usize);
-            slab_ts.push(here);
-            rest = after;
+            sh.sample_ns
+                .fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
+            sh.step();
         }
-    }
-    let crossings: u64 = slab_counts.iter().map(|c| c.boundary).sum();
-    let mut normals = std::mem::take(&mut mesh.normals);
-    // The later groups' vertices first.
-    crate::mem::fill_in_parts_after(&mut mesh.positions, mapped[0], &pos_sizes, |epos| {
-        crate::mem::fill_in_parts_after(&mut normals, mapped[1], &nrm_sizes, |enrm| {
-            epos.into_par_iter()
-                .zip(enrm)
-                .zip(slab_ts)
-                .enumerate()
-                .for_each(|(q, ((mut epos, mut enrm), ts))| {
-                    if cancelled() {
-                        return;
-                    }
-                    let t0 = Instant::now();
-                    // This slab's part of the mesh mapped in one call per array (the
-                    // triangles' below), not a trap per page.
-                    epos.prefault();
-                    enrm.prefault();
-                    let k0 = (first_slabs + q) * SLAB;
-                    let k1 = (k0 + SLAB).min(nz);
-                    slab_vertices(&ctx, &place, k0..k1, &mut epos, &mut enrm, ts);
-                    debug_assert_eq!(epos.written(), epos.len());
-                    poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                })
-        })
     });
-    // (The parameters are gone before the triangles are written.)
-    drop(verts);
-    mesh.positions.extend_from_slice(&first_extra);
-    drop(first_extra);
-    if with_normals {
-        // The added vertices' normals, zero here.
-        normals.resize(normals.len() + extra_vertices as usize, [0.0; 3]);
-    }
-    crate::mem::fill_in_parts_after(&mut mesh.positions, mapped[0], &extra_sizes, |xpos| {
-        crate::mem::fill_in_parts_after(&mut mesh.triangles, mapped[2], &tri_sizes, |tri| {
-            // In batches of slabs, in order: a slab's cells read its rows' bits and the next
-            // slab's first layer's, so once a batch is meshed its bits are freed, while the
-            // later triangles are written (the mesh's peak memory without them).
-            let mut jobs = xpos.into_iter().zip(tri).zip(xbases);
-            let batch = 4 * threads;
-            for s0 in (0..nslabs).step_by(batch) {
-                let shared = &ctx;
-                let these: Vec<_> = jobs.by_ref().take(batch).collect();
-                these
-                    .into_par_iter()
-                    .enumerate()
-                    .for_each(|(q, ((mut xpos, mut tri), xbase))| {
-                        if cancelled() {
-                            return;
-                        }
-                        let t0 = Instant::now();
-                        // (Empty where pass 1 wrote all the slab's triangles.)
-                        let s = s0 + q;
-                        let k0 = slab_counts[s].cells_from;
-                        let k1 = (s * SLAB + SLAB).min(nz);
-                        tri.prefault();
-                        let (tri, xpos) = (&mut tri, &mut xpos);
-                        if flip {
-                            slab_cells::<true, N>(shared, frame, k0..k1, &starts, tri, xpos, xbase);
-                        } else {
-                            slab_cells::<false, N>(
-                                shared,
-                                frame,
-                                k0..k1,
-                                &starts,
-                                tri,
-                                xpos,
-                                xbase,
-                            );
-                        }
-                        poly_ns.fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
-                        let d = done.fetch_add(1, Ordering::Relaxed) + 1;
-                        if let Some(p) = &opts.progress {
-                            p(d, 2 * nslabs as u64);
-                        }
-                    });
-                let end = (s0 + batch).min(nslabs);
-                for bits in &mut ctx.slab_bits[s0..end] {
-                    *bits = Vec::new();
-                }
-            }
-        })
-    });
-    if cancelled() {
-        return Err(ExtractError::Cancelled.into());
-    }
-    let t_normals = Instant::now();
-    match opts.normals {
-        NormalMode::None => mesh.normals = normals,
-        NormalMode::Faces => crate::mesh::face_normals_into(mesh),
-        _ => {
-            super::fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
-            mesh.normals = normals;
-        }
-    }
-    let stats = ExtractStats {
-        cells: ((nx - 1) * (ny - 1) * (nz - 1)) as u64,
-        active_bricks: 0,
-        evaluated: (nx * ny * nz) as u64,
-        surface_cells: slab_counts.iter().map(|s| s.cells).sum(),
-        sample_seconds: sample_ns.load(Ordering::Relaxed) as f64 * 1e-9,
-        polygonize_seconds: poly_ns.load(Ordering::Relaxed) as f64 * 1e-9,
-        merge_seconds: 0.0,
-        normals_seconds: t_normals.elapsed().as_secs_f64(),
-        row_passes: true,
-        boundary_crossings: crossings,
-    };
-    Ok(stats)
-}
-
-/// Writes the edge vertices of slab layers `layers` into `pos` (and `nrm` when not empty)
-/// from their crossing parameters `ts`, in the order the classifying pass found them (see
-/// [`extract_nodes_into`]).
-fn slab_vertices<N: Nodes>(
-    ctx: &Ctx<'_, N>,
-    place: &Placer<'_, N>,
-    layers: std::ops::Range<usize>,
-    pos: &mut Part<'_, [f32; 3]>,
-    nrm: &mut Part<'_, [f32; 3]>,
-    ts: &[f32],
-) {
-    let [nx, ny, nz] = ctx.dims;
-    let (k0, k1) = (layers.start, layers.end);
-    let top = (k1 < nz) as usize;
-    let state = |j: usize, k: usize| ctx.state[j + ny * k];
-    let mut at = 0;
-    for k in k0..k1 + top {
-        for j in 0..ny {
-            let cs = state(j, k);
-            let b = ctx.row(j, k);
-            if k < k1 {
-                if cs == 2 {
-                    at += run_vertices::<0, N>(
-                        place,
-                        j,
-                        k,
-                        |w| x_edge_word(b, w, nx),
-                        pos,
-                        nrm,
-                        ts,
-                        at,
-                    );
-                }
-                if j > 0 && (cs == 2 || state(j - 1, k) != cs) {
-                    let a = ctx.row(j - 1, k);
-                    at += run_vertices::<1, N>(place, j - 1, k, |w| a[w] ^ b[w], pos, nrm, ts, at);
-                }
-            }
-            if k > k0 && (cs == 2 || state(j, k - 1) != cs) {
-                let a = ctx.row(j, k - 1);
-                at += run_vertices::<2, N>(place, j, k - 1, |w| a[w] ^ b[w], pos, nrm, ts, at);
-            }
-        }
-    }
-    debug_assert_eq!(at, ts.len());
-}
-
-/// Writes the vertices of the crossed edges along axis `A` from node row `(j, k)`, whose
-/// word `w` is `mask(w)`, from slot `at` on (their parameters from `ts[at]` on); returns
-/// how many.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn run_vertices<const A: usize, N: Nodes>(
-    place: &Placer<'_, N>,
-    j: usize,
-    k: usize,
-    mask: impl Fn(usize) -> u64,
-    pos: &mut Part<'_, [f32; 3]>,
-    nrm: &mut Part<'_, [f32; 3]>,
-    ts: &[f32],
-    at: usize,
-) -> usize {
-    let words = place.nodes.dims()[0].div_ceil(64);
-    let mut n = 0;
-    for w in 0..words {
-        let mut bits = mask(w);
-        if bits == 0 {
-            continue;
-        }
-        let c = bits.count_ones() as usize;
-        let ts = &ts[at + n..at + n + c];
-        let first = w * 64;
-        let mut q = 0;
-        let frame = place.frame;
-        if frame.aligned {
-            // The run's two fixed coordinates once: `crossing`'s numbers.
-            let fixed = crossing::<A>(frame, 0, j, k, 0.0);
-            let (o, s) = (frame.origin[A], frame.scale[A]);
-            let at_axis = [0usize, j, k][A] as f64;
-            pos.set_run(at + n, c, |_| {
-                let i = first + bits.trailing_zeros() as usize;
-                bits &= bits.wrapping_sub(1);
-                let mut p = fixed;
-                let along = if A == 0 { i as f64 } else { at_axis };
-                p[A] = (o + s * (along + ts[q] as f64)) as f32;
-                if A != 0 {
-                    p[0] = (frame.origin.x + frame.scale.x * i as f64) as f32;
-                }
-                q += 1;
-                p
-            });
-        } else {
-            pos.set_run(at + n, c, |_| {
-                let i = first + bits.trailing_zeros() as usize;
-                bits &= bits.wrapping_sub(1);
-                let p = crossing::<A>(frame, i, j, k, ts[q]);
-                q += 1;
-                p
-            });
-        }
-        if let (Some(map), true) = (place.normals, nrm.len() > 0) {
-            let mut bits = mask(w);
-            nrm.set_run(at + n, c, |q| {
-                let i = first + bits.trailing_zeros() as usize;
-                bits &= bits.wrapping_sub(1);
-                place.normal::<A>(map, i, j, k, ts[q])
-            });
-        }
-        n += c;
-    }
-    n
+    (cells, boundary)
 }
 
 /// Central differences at nodes `lo` and `hi`, interpolated at `t` and taken to world
@@ -1763,23 +1607,8 @@ fn grid_normal<N: Nodes>(
     (*normal_map * g.as_dvec3()).as_vec3().normalize_or_zero()
 }
 
-/// Writes the cell triangles `tris` into `out` from slot `at` on, each corner as its
-/// vertex number in `ids`; `FLIP` reverses them.
-#[inline(always)]
-fn put_tris<const FLIP: bool>(
-    out: &mut Part<'_, [u32; 3]>,
-    at: usize,
-    tris: &[[u8; 3]],
-    ids: &[u32; IDS],
-) {
-    out.set_run(at, tris.len(), |q| {
-        let g = tris[q].map(|x| ids[x as usize % IDS]);
-        if FLIP { [g[0], g[2], g[1]] } else { g }
-    });
-}
-
-/// Where the triangles and added vertices of the cells go: parts of the mesh's arrays sized by
-/// the counting pass ([`PartOut`]), or the ends of growing arrays ([`VecOut`]).
+/// Where the triangles and added vertices of the cells go (a part's window of the mesh's
+/// triangles: [`WinOut`]).
 trait CellOut {
     /// Writes the first `n` triangles of the packed inline triangulation `w` (see
     /// [`CellPolygons::flat_word`]), each corner as its vertex number in `ids`; `FLIP`
@@ -1795,96 +1624,47 @@ trait CellOut {
     fn extra(&mut self, p: [f32; 3]) -> u32;
 }
 
-/// A slab's parts of the triangles and of the added vertices, the latter numbered from
-/// `xbase`.
-struct PartOut<'a, 'b, 'c> {
-    tri: &'a mut Part<'b, [u32; 3]>,
-    xpos: &'a mut Part<'c, [f32; 3]>,
-    xbase: u32,
-    /// Triangles and added vertices written.
-    nt: usize,
-    nx: usize,
-}
-
-impl CellOut for PartOut<'_, '_, '_> {
-    #[inline(always)]
-    fn packed<const FLIP: bool>(&mut self, n: usize, w: u64, ids: &[u32; IDS]) {
-        if n <= 4 && self.nt + 4 <= self.tri.len() {
-            // Four triangles whatever the count, without a branch on it: those past the
-            // count are overwritten by the next cells.
-            put_packed::<FLIP>(self.tri, self.nt, 4, w, ids);
-        } else {
-            put_packed::<FLIP>(self.tri, self.nt, n, w, ids);
-        }
-        self.nt += n;
-    }
-
-    #[inline(always)]
-    fn corners(&mut self, n: usize, c: &[u32; 16]) {
-        let tri = |t: usize| [c[3 * t], c[3 * t + 1], c[3 * t + 2]];
-        // Four whatever the count, as in `packed`.
-        let m = if self.nt + 4 <= self.tri.len() { 4 } else { n };
-        self.tri.set_run(self.nt, m, tri);
-        self.nt += n;
-    }
-
-    #[inline(always)]
-    fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]) {
-        put_tris::<FLIP>(self.tri, self.nt, tris, ids);
-        self.nt += tris.len();
-    }
-
-    #[inline(always)]
-    fn extra(&mut self, p: [f32; 3]) -> u32 {
-        self.xpos.set(self.nx, p);
-        self.nx += 1;
-        self.xbase + (self.nx - 1) as u32
-    }
-}
-
-/// The ends of a group's triangles and added vertices, for the slabs whose triangles are
-/// written in the classifying pass. The added vertices follow every edge vertex, whose count
-/// is not known yet: a triangle corner naming one holds its place among them, and `fix`
-/// the corner (`3 * triangle + corner`), for its number to be moved once it is.
-struct VecOut<'a> {
-    tris: &'a mut Vec<[u32; 3]>,
+/// A part's windows of the triangles, and its added vertices. These follow every edge
+/// vertex, whose count is not known yet: a triangle corner naming one holds its place among
+/// the part's, and `fix` the corner (`3 * triangle + corner`, in the mesh's array), for its
+/// number to be moved once it is.
+struct WinOut<'a, 'b> {
+    tris: &'a mut Window<'b, [u32; 3]>,
     xpos: &'a mut Vec<[f32; 3]>,
     fix: &'a mut Vec<usize>,
 }
 
-impl CellOut for VecOut<'_> {
+impl CellOut for WinOut<'_, '_> {
     #[inline(always)]
     fn packed<const FLIP: bool>(&mut self, n: usize, w: u64, ids: &[u32; IDS]) {
-        let at = self.tris.len();
         let corners = |t: usize| {
             let c = w >> (4 + 12 * t);
             let g = [c, c >> 4, c >> 8].map(|x| ids[(x & 15) as usize]);
             if FLIP { [g[0], g[2], g[1]] } else { g }
         };
         if n <= 4 {
-            // Four triangles whatever the count, the extra ones cut off.
+            // Four triangles whatever the count, without a branch on it: those past the
+            // count are overwritten by the next cells.
             self.tris
-                .extend_from_slice(&[corners(0), corners(1), corners(2), corners(3)]);
-            self.tris.truncate(at + n);
+                .push_first([corners(0), corners(1), corners(2), corners(3)], n);
         } else {
-            self.tris.extend((0..n).map(corners));
+            for t in 0..n {
+                self.tris.push(corners(t));
+            }
         }
     }
 
     #[inline(always)]
     fn corners(&mut self, n: usize, c: &[u32; 16]) {
-        let at = self.tris.len();
         let tri = |t: usize| [c[3 * t], c[3 * t + 1], c[3 * t + 2]];
-        self.tris
-            .extend_from_slice(&[tri(0), tri(1), tri(2), tri(3)]);
-        self.tris.truncate(at + n);
+        self.tris.push_first([tri(0), tri(1), tri(2), tri(3)], n);
     }
 
     #[inline(always)]
     fn tris<const FLIP: bool>(&mut self, tris: &[[u8; 3]], ids: &[u32; IDS]) {
         for t in tris {
             let t = if FLIP { [t[0], t[2], t[1]] } else { *t };
-            let at = self.tris.len();
+            let at = self.tris.end();
             for (c, &x) in t.iter().enumerate() {
                 if x as usize % IDS >= 12 {
                     self.fix.push(3 * at + c);
@@ -2111,47 +1891,6 @@ fn stream_bases(
         r[0][0], r[1][0], r[2][0], r[3][0], r[0][1], r[2][1], r[0][2], r[1][2],
     ]
     .map(|s| s + base)
-}
-
-/// Writes the triangles (and added vertices) of the crossed cells of cell layers in
-/// `layers`; `FLIP` reverses the triangles (for a mirrored frame).
-#[allow(clippy::too_many_arguments)]
-fn slab_cells<const FLIP: bool, N: Nodes>(
-    ctx: &Ctx<'_, N>,
-    frame: &Frame,
-    layers: std::ops::Range<usize>,
-    starts: &[[u32; 3]],
-    tri: &mut Part<'_, [u32; 3]>,
-    xpos: &mut Part<'_, [f32; 3]>,
-    xbase: u32,
-) {
-    let [_, ny, nz] = ctx.dims;
-    let rule = ctx.rule;
-    let (nt, nx_) = CELL.with(|cell| {
-        let mut cell = cell.borrow_mut();
-        let mut out = PartOut {
-            tri: &mut *tri,
-            xpos: &mut *xpos,
-            xbase,
-            nt: 0,
-            nx: 0,
-        };
-        for k in layers.start..layers.end.min(nz - 1) {
-            for j in 0..ny - 1 {
-                if !ctx.cell_row_mixed(j, k) {
-                    continue;
-                }
-                let sbase = stream_bases(|j, k| starts[j + ny * k], j, k, 0);
-                let rows = ctx.cell_rows(j, k);
-                emit_row::<FLIP, N, _>(
-                    ctx.nodes, frame, &mut cell, rule, rows, sbase, j, k, &mut out,
-                );
-            }
-        }
-        (out.nt, out.nx)
-    });
-    debug_assert_eq!((nt, tri.written()), (tri.len(), tri.len()));
-    debug_assert_eq!((nx_, xpos.written()), (xpos.len(), xpos.len()));
 }
 
 /// AVX-512 for the row passes' cells (chosen at run time; the scalar code gives the same
@@ -2381,9 +2120,9 @@ mod tests {
     /// The row passes and the brick extractor make the same triangles at the same points,
     /// for both rules, on grids that are and are not multiples of the brick and word sizes,
     /// with ties and with surfaces cut by the grid's boundary.
-    /// Slabs are grouped by the thread count (the first group placing its vertices in pass 1,
-    /// the others in the vertex pass from their parameters): the mesh, normals and boundary
-    /// count are the same for any grouping, and the surface the brick extractor's.
+    /// Slabs are taken in one part per thread (every part but the last counted first): the
+    /// mesh, normals and boundary count are the same for any number of parts, and the
+    /// surface the brick extractor's.
     #[test]
     fn slab_groups_do_not_change_the_mesh() {
         let mut rng = Rng(11);
@@ -2693,6 +2432,15 @@ mod tests {
                     assert!(runs[0].triangles.len() > 2000);
                     for m in &runs[1..] {
                         assert!(*m == runs[0], "{method:?} {normals:?}");
+                    }
+                    // More parts than threads, and a last part without room (its vertices and
+                    // triangles appended after), into a mesh holding the one before.
+                    let mut mesh = Mesh::new();
+                    for (parts, room) in [(2, 0.0), (4, 0.3), (6, 1.25), (100, 0.0), (1, 0.0)] {
+                        super::extract_in_parts(&nodes, &frame, &opts, &mut mesh, parts, room)
+                            .ok()
+                            .unwrap();
+                        assert!(mesh == runs[0], "{method:?} {normals:?} {parts} {room}");
                     }
                     // The scalar cells give the same bytes as the vector ones (where the CPU
                     // has them; other tests running meanwhile may take either).

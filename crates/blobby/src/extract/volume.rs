@@ -321,6 +321,15 @@ impl<T: Voxel> Nodes for VolumeNodes<'_, T> {
         self.dims
     }
 
+    #[inline]
+    fn prefetch(&self, j: usize, k: usize) {
+        let p = self.pad;
+        let [nx, ny, nz] = self.size;
+        if j >= p && k >= p && j - p < ny && k - p < nz {
+            super::dense::prefetch_row_ahead(self.data, ((j - p) + ny * (k - p)) * nx, nx);
+        }
+    }
+
     fn classify(&self, j: usize, k: usize, out: &mut [u64]) -> bool {
         out.fill(0);
         let p = self.pad;
