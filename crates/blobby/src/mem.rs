@@ -278,16 +278,16 @@ impl<T: Copy> Window<'_, T> {
         self.len += 1;
     }
 
-    /// Pushes `vals[..n]` (`n <= M`): where `M` slots are free, by writing all `M` (those past
-    /// `n` are overwritten by the next pushes, or left past the end), one check for all.
+    /// Pushes `vals[..n]` (`n <= vals.len()`): where `vals.len()` slots are free, by copying
+    /// all of `vals` (those past `n` are overwritten by the next pushes, or left past the
+    /// end), one check for all.
     #[inline(always)]
-    pub(crate) fn push_first<const M: usize>(&mut self, vals: [T; M], n: usize) {
-        debug_assert!(n <= M);
-        if let Some(s) = self.slots.get_mut(self.len..self.len + M) {
-            for (s, v) in s.iter_mut().zip(vals) {
-                s.write(v);
-            }
-            self.len += n;
+    pub(crate) fn push_first(&mut self, vals: &[T], n: usize) {
+        debug_assert!(n <= vals.len());
+        let at = self.len;
+        if let Some(s) = self.slots.get_mut(at..at + vals.len()) {
+            s.write_copy_of_slice(vals);
+            self.len = at + n;
         } else {
             for &v in &vals[..n] {
                 self.push(v);
@@ -611,7 +611,7 @@ mod tests {
                         w.map_ahead();
                         if i + 4 <= n && i % 3 == 0 {
                             let x = (from + i) as u32;
-                            w.push_first([x, x + 1, x + 2, 77], 3);
+                            w.push_first(&[x, x + 1, x + 2, 77], 3);
                             i += 3;
                         } else {
                             w.push((from + i) as u32);

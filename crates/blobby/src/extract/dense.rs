@@ -1646,7 +1646,7 @@ impl CellOut for WinOut<'_, '_> {
             // Four triangles whatever the count, without a branch on it: those past the
             // count are overwritten by the next cells.
             self.tris
-                .push_first([corners(0), corners(1), corners(2), corners(3)], n);
+                .push_first(&[corners(0), corners(1), corners(2), corners(3)], n);
         } else {
             for t in 0..n {
                 self.tris.push(corners(t));
@@ -1656,8 +1656,8 @@ impl CellOut for WinOut<'_, '_> {
 
     #[inline(always)]
     fn corners(&mut self, n: usize, c: &[u32; 16]) {
-        let tri = |t: usize| [c[3 * t], c[3 * t + 1], c[3 * t + 2]];
-        self.tris.push_first([tri(0), tri(1), tri(2), tri(3)], n);
+        // The corners are the first four triangles' already.
+        self.tris.push_first(&c.as_chunks::<3>().0[..4], n);
     }
 
     #[inline(always)]
