@@ -395,17 +395,22 @@ def main():
         ball_scene(scene, balls)
         grids = [("cell 0.025", ["--cell-size", "0.025"])] if balls == 256 else \
             [("512", ["--resolution", "512"]), ("1024", ["--resolution", "1024"])]
-        for label, flags in grids:
-            # Round-robin over the thread counts, as for the volumes.
-            all_runs = {t: [] for t in threads}
-            for _ in range(a.reps):
-                for t in threads:
-                    time.sleep(PAUSE)
-                    all_runs[t].append(run_blobby([scene, *flags], t))
-            for t in threads:
-                runs = all_runs[t]
-                s = statistics.median(r[0] for r in runs)
-                rows.append(("blobby MC33", f"{balls} balls, {label}", t, s, None, runs[0][1]))
+        # Rounds over every grid and thread count of the scene, each in its own seeded order,
+        # as for the volumes: a slow spell of this machine (tens of seconds) then falls on one
+        # run of each configuration, not on all the runs of the larger grid, so the growth from
+        # one grid to the next is not the spell's.
+        jobs = [(label, tuple(flags), t) for label, flags in grids for t in threads]
+        all_runs = {job: [] for job in jobs}
+        for rep in range(a.reps):
+            order = list(jobs)
+            random.Random(rep).shuffle(order)
+            for job in order:
+                time.sleep(PAUSE)
+                all_runs[job].append(run_blobby([scene, *job[1]], job[2]))
+        for label, flags, t in jobs:
+            runs = all_runs[(label, flags, t)]
+            s = statistics.median(r[0] for r in runs)
+            rows.append(("blobby MC33", f"{balls} balls, {label}", t, s, None, runs[0][1]))
         if balls == 256 and os.path.exists(BLENDER_JSON):
             with open(BLENDER_JSON) as f:
                 rec = json.load(f)
