@@ -788,7 +788,6 @@ fn estimate_slab_vertices<N: Nodes>(nodes: &N, words: usize, samples: usize) -> 
 struct SlabCount {
     tris: u64,
     extra: u64,
-    cells: u64,
     rows_vertices: u64,
 }
 
@@ -805,8 +804,9 @@ fn corner_values<N: Nodes>(nodes: &N, i: usize, j: usize, k: usize) -> [f32; 8] 
 /// word-wise (see [`complex_cells`]).
 const WORDWISE_CELLS: u64 = 4;
 
-/// Adds the crossed cells of cell row `(j, k)`, with node rows `rows` (see
-/// [`Ctx::cell_rows`]), and their triangles and added vertices to `sc`.
+/// Adds the crossed cells of cell row `(j, k)`, with node rows `rows` (the bits of node rows
+/// `(j, k)`, `(j + 1, k)`, `(j, k + 1)` and `(j + 1, k + 1)`), and their triangles and added
+/// vertices to `sc`.
 fn count_cells<N: Nodes>(
     nodes: &N,
     cell: &mut CellPolygons,
@@ -825,7 +825,6 @@ fn count_cells<N: Nodes>(
             continue;
         }
         let crossed = active.count_ones() as u64;
-        sc.cells += crossed;
         if crossed >= WORDWISE_CELLS {
             // The simple cells' triangles from their crossed edges, all at once; the
             // others one by one.
@@ -933,7 +932,6 @@ fn extract_in_parts<N: Nodes>(
     ones[words - 1] = full_last;
     let sh = Shared {
         nodes,
-        frame,
         place: Placer {
             nodes,
             frame,
@@ -1183,7 +1181,7 @@ fn split_work(work: &[f64], parts: usize) -> Vec<usize> {
 /// What the parts of one extraction share.
 struct Shared<'a, N: Nodes> {
     nodes: &'a N,
-    frame: &'a Frame,
+    /// Places vertices (and holds the frame).
     place: Placer<'a, N>,
     opts: &'a ExtractOptions,
     rule: CellRule,
@@ -1366,7 +1364,7 @@ fn fused_part<N: Nodes>(
     let (mut cells, mut boundary) = (0u64, 0u64);
     // Vertices of this part added to `sh.found`.
     let mut reported = 0u64;
-    let (flip, rule, frame) = (sh.flip, sh.rule, sh.frame);
+    let (flip, rule, frame) = (sh.flip, sh.rule, sh.place.frame);
     CELL.with(|cell| {
         let mut cell = cell.borrow_mut();
         for s in slabs {
@@ -1505,15 +1503,8 @@ fn fused_part<N: Nodes>(
                                 fix: &mut v.fix,
                             };
                             let (c, (j, k)) = (&mut cell, (j - 1, k - 1));
-                            cells += if flip {
-                                emit_row::<true, N, _>(
-                                    nodes, frame, c, rule, rows, sbase, j, k, &mut out,
-                                )
-                            } else {
-                                emit_row::<false, N, _>(
-                                    nodes, frame, c, rule, rows, sbase, j, k, &mut out,
-                                )
-                            };
+                            cells +=
+                                emit_row(flip, nodes, frame, c, rule, rows, sbase, j, k, &mut out);
                         }
                     }
                     std::mem::swap(&mut cur, &mut prev);
@@ -1567,11 +1558,7 @@ fn fused_part<N: Nodes>(
                         b[2] + at,
                     ];
                     let c = &mut cell;
-                    cells += if flip {
-                        emit_row::<true, N, _>(nodes, frame, c, rule, rows, sbase, j, k, &mut out)
-                    } else {
-                        emit_row::<false, N, _>(nodes, frame, c, rule, rows, sbase, j, k, &mut out)
-                    };
+                    cells += emit_row(flip, nodes, frame, c, rule, rows, sbase, j, k, &mut out);
                 }
             }
             sh.sample_ns
@@ -1682,12 +1669,13 @@ impl CellOut for WinOut<'_, '_> {
 }
 
 /// Writes into `out` the triangles (and added vertices) of the crossed cells of cell row
-/// `(j, k)`, whose four node rows are `rows` (see [`Ctx::cell_rows`]) and the first vertex
+/// `(j, k)`, whose four node rows are `rows` (as for [`count_cells`]) and the first vertex
 /// of whose eight edge streams (x edges of the four rows, y edges of rows 0 and 2, z edges
-/// of rows 0 and 1) is `sbase`; `FLIP` reverses the triangles. Returns the crossed cells.
+/// of rows 0 and 1) is `sbase`; `flip` reverses the triangles. Returns the crossed cells.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
+fn emit_row<N: Nodes, O: CellOut>(
+    flip: bool,
     nodes: &N,
     frame: &Frame,
     cell: &mut CellPolygons,
@@ -1711,9 +1699,19 @@ fn emit_row<const FLIP: bool, N: Nodes, O: CellOut>(
     if simd::available() {
         #[allow(unsafe_code)]
         // SAFETY: the CPU has the features `emit_row_v4` is compiled for.
-        return unsafe { emit_row_v4::<FLIP, N, O>(row, cell, out) };
+        return unsafe {
+            if flip {
+                emit_row_v4::<true, N, O>(row, cell, out)
+            } else {
+                emit_row_v4::<false, N, O>(row, cell, out)
+            }
+        };
     }
-    emit_row_with::<FLIP, false, N, O>(row, cell, out)
+    if flip {
+        emit_row_with::<true, false, N, O>(row, cell, out)
+    } else {
+        emit_row_with::<false, false, N, O>(row, cell, out)
+    }
 }
 
 /// What [`emit_row`] is given of a cell row, passed on whole to the code it chooses.
