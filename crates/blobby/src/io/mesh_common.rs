@@ -40,6 +40,49 @@ impl<W: Write> Chunked<W> {
     }
 }
 
+/// Appends `x` in the shortest form that reads back to the same `f32` (exponent form for
+/// very large and very small magnitudes; `inf`, `-inf` and `NaN` as such).
+#[inline]
+pub(crate) fn put_f32(buf: &mut Vec<u8>, x: f32) {
+    buf.extend_from_slice(zmij::Buffer::new().format(x).as_bytes());
+}
+
+/// Appends `n` in decimal.
+#[inline]
+pub(crate) fn put_u64(buf: &mut Vec<u8>, n: u64) {
+    buf.extend_from_slice(itoa::Buffer::new().format(n).as_bytes());
+}
+
+/// Appends `head`, then each of `xs` after a space (see [`put_f32`]), then a new line.
+#[inline]
+pub(crate) fn put_line(buf: &mut Vec<u8>, head: &[u8], xs: &[f32]) {
+    buf.extend_from_slice(head);
+    for &x in xs {
+        buf.push(b' ');
+        put_f32(buf, x);
+    }
+    buf.push(b'\n');
+}
+
+/// Puts values that test a text writer (the extremes, a subnormal, exponent forms, integers)
+/// into the first rows of `rows`.
+#[cfg(test)]
+pub(crate) fn put_odd_values(rows: &mut [[f32; 3]]) {
+    let odd = [
+        f32::MAX,
+        f32::MIN_POSITIVE,
+        1e-45,
+        -123456790.0,
+        1e10,
+        3.0,
+        -0.5,
+        7e-5,
+    ];
+    for (i, &x) in odd.iter().enumerate() {
+        rows[i / 3][i % 3] = x;
+    }
+}
+
 /// Whether the mesh carries one normal per position (and at least one position).
 pub(crate) fn has_normals(mesh: &Mesh) -> bool {
     !mesh.normals.is_empty() && mesh.normals.len() == mesh.positions.len()

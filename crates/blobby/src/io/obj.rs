@@ -8,7 +8,8 @@
 use std::io::{Read, Write};
 
 use super::mesh_common::{
-    Chunked, check_mesh, has_normals, lines, parse_f32, parse_i64, read_all, show, tokens,
+    Chunked, check_mesh, has_normals, lines, parse_f32, parse_i64, put_line, put_u64, read_all,
+    show, tokens,
 };
 use super::mesh_format::{MeshFormat, MeshIoError};
 use crate::mesh::Mesh;
@@ -29,22 +30,27 @@ pub fn write_obj<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
         mesh.triangles.len()
     )?;
     for p in &mesh.positions {
-        writeln!(out.buf, "v {} {} {}", p[0], p[1], p[2])?;
+        put_line(&mut out.buf, b"v", p);
         out.maybe_flush()?;
     }
     if normals {
         for n in &mesh.normals {
-            writeln!(out.buf, "vn {} {} {}", n[0], n[1], n[2])?;
+            put_line(&mut out.buf, b"vn", n);
             out.maybe_flush()?;
         }
     }
     for t in &mesh.triangles {
-        let [a, b, c] = t.map(|i| u64::from(i) + 1);
-        if normals {
-            writeln!(out.buf, "f {a}//{a} {b}//{b} {c}//{c}")?;
-        } else {
-            writeln!(out.buf, "f {a} {b} {c}")?;
+        out.buf.push(b'f');
+        for i in t {
+            let i = u64::from(*i) + 1;
+            out.buf.push(b' ');
+            put_u64(&mut out.buf, i);
+            if normals {
+                out.buf.extend_from_slice(b"//");
+                put_u64(&mut out.buf, i);
+            }
         }
+        out.buf.push(b'\n');
         out.maybe_flush()?;
     }
     out.finish()
@@ -184,6 +190,8 @@ mod tests {
         let mut s = sphere(2, 1.7);
         s.positions[0][0] = 0.1 + 1e-7;
         s.positions[1][1] = -1.0e-30;
+        // Exponent forms, the extremes, a subnormal and integers print and read back exactly.
+        super::super::mesh_common::put_odd_values(&mut s.positions[2..]);
         let mut buf = Vec::new();
         write_obj(&mut buf, &s).unwrap();
         assert_eq!(read_obj(&buf[..]).unwrap(), s);

@@ -8,7 +8,9 @@
 
 use std::io::{Read, Write};
 
-use super::mesh_common::{Chunked, check_mesh, has_normals, push_vec3, read_all, show};
+use super::mesh_common::{
+    Chunked, check_mesh, has_normals, push_vec3, put_f32, put_u64, read_all, show,
+};
 use super::mesh_format::{MeshFormat, MeshIoError};
 use crate::mesh::Mesh;
 
@@ -71,22 +73,28 @@ pub fn write_ply<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
 
 /// Writes `mesh` as ASCII PLY (same properties as [`write_ply`]).
 pub fn write_ply_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
-    use std::io::Write as _;
     check_ply(mesh)?;
     let normals = has_normals(mesh);
     let mut out = Chunked::new(w);
     out.buf.extend_from_slice(header(mesh, "ascii").as_bytes());
     for (i, p) in mesh.positions.iter().enumerate() {
-        write!(out.buf, "{} {} {}", p[0], p[1], p[2])?;
-        if normals {
-            let n = mesh.normals[i];
-            write!(out.buf, " {} {} {}", n[0], n[1], n[2])?;
+        let n = if normals { &mesh.normals[i][..] } else { &[] };
+        for (c, &x) in p.iter().chain(n).enumerate() {
+            if c > 0 {
+                out.buf.push(b' ');
+            }
+            put_f32(&mut out.buf, x);
         }
         out.buf.push(b'\n');
         out.maybe_flush()?;
     }
     for t in &mesh.triangles {
-        writeln!(out.buf, "3 {} {} {}", t[0], t[1], t[2])?;
+        out.buf.push(b'3');
+        for &i in t {
+            out.buf.push(b' ');
+            put_u64(&mut out.buf, u64::from(i));
+        }
+        out.buf.push(b'\n');
         out.maybe_flush()?;
     }
     out.finish()
@@ -691,6 +699,8 @@ mod tests {
     fn ascii_roundtrip() {
         let mut s = sphere(2, 1.0);
         face_normals_into(&mut s);
+        super::super::mesh_common::put_odd_values(&mut s.positions);
+        super::super::mesh_common::put_odd_values(&mut s.normals[3..]);
         let mut buf = Vec::new();
         write_ply_ascii(&mut buf, &s).unwrap();
         assert_eq!(read_ply(&buf[..]).unwrap(), s);

@@ -7,8 +7,8 @@
 use std::io::{Read, Write};
 
 use super::mesh_common::{
-    Chunked, Welder, check_mesh, le_f32, le_u32, lines, parse_f32, push_vec3, read_all, show,
-    tokens,
+    Chunked, Welder, check_mesh, le_f32, le_u32, lines, parse_f32, push_vec3, put_line, read_all,
+    show, tokens,
 };
 use super::mesh_format::{MeshFormat, MeshIoError};
 use crate::mesh::{Mesh, face_normal, normalize_normals};
@@ -199,19 +199,18 @@ fn read_ascii(data: &[u8]) -> Result<Mesh, MeshIoError> {
 
 /// Writes `mesh` as ASCII STL (facet normals from the geometry).
 pub fn write_stl_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
-    use std::io::Write as _;
     check_mesh(F, mesh)?;
     let mut out = Chunked::new(w);
     out.buf.extend_from_slice(b"solid blobby\n");
     for t in &mesh.triangles {
         let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
         let n = unit_normal(a, b, c);
-        writeln!(out.buf, "  facet normal {} {} {}", n[0], n[1], n[2])?;
-        writeln!(out.buf, "    outer loop")?;
+        put_line(&mut out.buf, b"  facet normal", &n);
+        out.buf.extend_from_slice(b"    outer loop\n");
         for p in [a, b, c] {
-            writeln!(out.buf, "      vertex {} {} {}", p[0], p[1], p[2])?;
+            put_line(&mut out.buf, b"      vertex", &p);
         }
-        writeln!(out.buf, "    endloop\n  endfacet")?;
+        out.buf.extend_from_slice(b"    endloop\n  endfacet\n");
         out.maybe_flush()?;
     }
     out.buf.extend_from_slice(b"endsolid blobby\n");
@@ -257,7 +256,8 @@ mod tests {
 
     #[test]
     fn ascii_roundtrip() {
-        let m = sphere(1, 2.0);
+        let mut m = sphere(1, 2.0);
+        super::super::mesh_common::put_odd_values(&mut m.positions);
         let mut buf = Vec::new();
         write_stl_ascii(&mut buf, &m).unwrap();
         let back = read_stl(&buf[..]).unwrap();
