@@ -8,6 +8,13 @@ use crate::mesh::Mesh;
 /// Writes are gathered into chunks of this size before reaching the underlying writer.
 const CHUNK: usize = 1 << 16;
 
+/// Items (vertices, triangles) whose text lines [`Chunked::lines_of`] makes in one task.
+#[cfg(not(test))]
+const TEXT_BLOCK: usize = 1 << 11;
+/// Small in tests, so that small meshes make many blocks and batches.
+#[cfg(test)]
+const TEXT_BLOCK: usize = 7;
+
 /// A small write-combining buffer: callers append to `buf` and call [`Chunked::maybe_flush`].
 pub(crate) struct Chunked<W: Write> {
     w: W,
@@ -27,6 +34,36 @@ impl<W: Write> Chunked<W> {
         if self.buf.len() >= CHUNK {
             self.w.write_all(&self.buf)?;
             self.buf.clear();
+        }
+        Ok(())
+    }
+
+    /// Writes the text of items `0..n` (vertices, triangles) in order, each item's by `line`.
+    /// The text of blocks of [`TEXT_BLOCK`] items is made in parallel on the current rayon
+    /// pool, a few blocks per thread at a time, into buffers kept from one batch of blocks to
+    /// the next (small, so that they stay in cache and are not faulted in again); the bytes do
+    /// not depend on the number of threads.
+    pub(crate) fn lines_of(
+        &mut self,
+        n: usize,
+        line: impl Fn(&mut Vec<u8>, usize) + Sync,
+    ) -> Result<(), MeshIoError> {
+        use rayon::prelude::*;
+        let blocks = n.div_ceil(TEXT_BLOCK).min(4 * rayon::current_num_threads());
+        let mut texts = vec![Vec::new(); blocks];
+        for start in (0..n).step_by(blocks.max(1) * TEXT_BLOCK) {
+            texts.par_iter_mut().enumerate().for_each(|(b, text)| {
+                text.clear();
+                let first = (start + b * TEXT_BLOCK).min(n);
+                for i in first..(first + TEXT_BLOCK).min(n) {
+                    line(text, i);
+                }
+            });
+            self.w.write_all(&self.buf)?;
+            self.buf.clear();
+            for text in &texts {
+                self.w.write_all(text)?;
+            }
         }
         Ok(())
     }
@@ -201,5 +238,57 @@ pub(crate) fn le_f32(data: &[u8], pos: usize) -> f32 {
 pub(crate) fn push_vec3(buf: &mut Vec<u8>, v: [f32; 3]) {
     for x in v {
         buf.extend_from_slice(&x.to_le_bytes());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::io::{write_obj, write_ply_ascii, write_stl_ascii};
+    use crate::mesh::face_normals_into;
+    use crate::mesh::test_shapes::sphere;
+
+    /// The text formats' bytes do not depend on the number of threads that make them (blocks
+    /// of 7 items in tests, so batches of 28 or 84 items: many of each, the last one short).
+    #[test]
+    fn text_is_the_same_on_any_number_of_threads() {
+        let mut s = sphere(3, 1.0);
+        face_normals_into(&mut s);
+        let texts = |threads| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
+            pool.build().unwrap().install(|| {
+                let (mut obj, mut ply, mut stl) = (Vec::new(), Vec::new(), Vec::new());
+                write_obj(&mut obj, &s).unwrap();
+                write_ply_ascii(&mut ply, &s).unwrap();
+                write_stl_ascii(&mut stl, &s).unwrap();
+                [obj, ply, stl]
+            })
+        };
+        let one = texts(1);
+        assert!(one.iter().all(|t| t.len() > 10_000));
+        assert_eq!(one, texts(3));
+        // Every vertex line and every triangle line once, in order.
+        let obj = String::from_utf8(one[0].clone()).unwrap();
+        let v: Vec<&str> = obj.lines().filter(|l| l.starts_with("v ")).collect();
+        assert_eq!(v.len(), s.positions.len());
+        assert_eq!(
+            v[1],
+            format!(
+                "v {} {} {}",
+                zmij_str(s.positions[1][0]),
+                zmij_str(s.positions[1][1]),
+                zmij_str(s.positions[1][2])
+            )
+        );
+        let f: Vec<&str> = obj.lines().filter(|l| l.starts_with("f ")).collect();
+        assert_eq!(f.len(), s.triangles.len());
+        let t = s.triangles.last().unwrap().map(|i| i + 1);
+        assert_eq!(
+            *f.last().unwrap(),
+            format!("f {0}//{0} {1}//{1} {2}//{2}", t[0], t[1], t[2])
+        );
+    }
+
+    fn zmij_str(x: f32) -> String {
+        zmij::Buffer::new().format(x).to_string()
     }
 }

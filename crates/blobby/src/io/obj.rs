@@ -29,30 +29,24 @@ pub fn write_obj<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
         mesh.positions.len(),
         mesh.triangles.len()
     )?;
-    for p in &mesh.positions {
-        put_line(&mut out.buf, b"v", p);
-        out.maybe_flush()?;
-    }
+    let (pos, nrm, tris) = (&mesh.positions, &mesh.normals, &mesh.triangles);
+    out.lines_of(pos.len(), |b, i| put_line(b, b"v", &pos[i]))?;
     if normals {
-        for n in &mesh.normals {
-            put_line(&mut out.buf, b"vn", n);
-            out.maybe_flush()?;
-        }
+        out.lines_of(nrm.len(), |b, i| put_line(b, b"vn", &nrm[i]))?;
     }
-    for t in &mesh.triangles {
-        out.buf.push(b'f');
-        for i in t {
-            let i = u64::from(*i) + 1;
-            out.buf.push(b' ');
-            put_u64(&mut out.buf, i);
+    out.lines_of(tris.len(), |b, t| {
+        b.push(b'f');
+        for &i in &tris[t] {
+            let i = u64::from(i) + 1;
+            b.push(b' ');
+            put_u64(b, i);
             if normals {
-                out.buf.extend_from_slice(b"//");
-                put_u64(&mut out.buf, i);
+                b.extend_from_slice(b"//");
+                put_u64(b, i);
             }
         }
-        out.buf.push(b'\n');
-        out.maybe_flush()?;
-    }
+        b.push(b'\n');
+    })?;
     out.finish()
 }
 

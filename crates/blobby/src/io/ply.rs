@@ -77,26 +77,24 @@ pub fn write_ply_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     let normals = has_normals(mesh);
     let mut out = Chunked::new(w);
     out.buf.extend_from_slice(header(mesh, "ascii").as_bytes());
-    for (i, p) in mesh.positions.iter().enumerate() {
+    out.lines_of(mesh.positions.len(), |b, i| {
         let n = if normals { &mesh.normals[i][..] } else { &[] };
-        for (c, &x) in p.iter().chain(n).enumerate() {
+        for (c, &x) in mesh.positions[i].iter().chain(n).enumerate() {
             if c > 0 {
-                out.buf.push(b' ');
+                b.push(b' ');
             }
-            put_f32(&mut out.buf, x);
+            put_f32(b, x);
         }
-        out.buf.push(b'\n');
-        out.maybe_flush()?;
-    }
-    for t in &mesh.triangles {
-        out.buf.push(b'3');
-        for &i in t {
-            out.buf.push(b' ');
-            put_u64(&mut out.buf, u64::from(i));
+        b.push(b'\n');
+    })?;
+    out.lines_of(mesh.triangles.len(), |b, t| {
+        b.push(b'3');
+        for &i in &mesh.triangles[t] {
+            b.push(b' ');
+            put_u64(b, u64::from(i));
         }
-        out.buf.push(b'\n');
-        out.maybe_flush()?;
-    }
+        b.push(b'\n');
+    })?;
     out.finish()
 }
 

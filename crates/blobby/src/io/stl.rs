@@ -202,17 +202,16 @@ pub fn write_stl_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     check_mesh(F, mesh)?;
     let mut out = Chunked::new(w);
     out.buf.extend_from_slice(b"solid blobby\n");
-    for t in &mesh.triangles {
-        let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
+    out.lines_of(mesh.triangles.len(), |buf, t| {
+        let [a, b, c] = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
         let n = unit_normal(a, b, c);
-        put_line(&mut out.buf, b"  facet normal", &n);
-        out.buf.extend_from_slice(b"    outer loop\n");
+        put_line(buf, b"  facet normal", &n);
+        buf.extend_from_slice(b"    outer loop\n");
         for p in [a, b, c] {
-            put_line(&mut out.buf, b"      vertex", &p);
+            put_line(buf, b"      vertex", &p);
         }
-        out.buf.extend_from_slice(b"    endloop\n  endfacet\n");
-        out.maybe_flush()?;
-    }
+        buf.extend_from_slice(b"    endloop\n  endfacet\n");
+    })?;
     out.buf.extend_from_slice(b"endsolid blobby\n");
     out.finish()
 }
