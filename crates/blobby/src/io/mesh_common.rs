@@ -8,12 +8,12 @@ use crate::mesh::Mesh;
 /// Writes are gathered into chunks of this size before reaching the underlying writer.
 const CHUNK: usize = 1 << 16;
 
-/// Items (vertices, triangles) whose text lines [`Chunked::lines_of`] makes in one task.
+/// Items (vertices, triangles) whose records [`Chunked::records`] makes in one task.
 #[cfg(not(test))]
-const TEXT_BLOCK: usize = 1 << 11;
+const RECORD_BLOCK: usize = 1 << 11;
 /// Small in tests, so that small meshes make many blocks and batches.
 #[cfg(test)]
-const TEXT_BLOCK: usize = 7;
+const RECORD_BLOCK: usize = 7;
 
 /// A small write-combining buffer: callers append to `buf` and call [`Chunked::maybe_flush`].
 pub(crate) struct Chunked<W: Write> {
@@ -38,25 +38,28 @@ impl<W: Write> Chunked<W> {
         Ok(())
     }
 
-    /// Writes the text of items `0..n` (vertices, triangles) in order, each item's by `line`.
-    /// The text of blocks of [`TEXT_BLOCK`] items is made in parallel on the current rayon
+    /// Writes the records of items `0..n` (text lines or binary records of vertices or
+    /// triangles) in order, each item's bytes made by `record`.
+    /// The bytes of blocks of [`RECORD_BLOCK`] items are made in parallel on the current rayon
     /// pool, a few blocks per thread at a time, into buffers kept from one batch of blocks to
     /// the next (small, so that they stay in cache and are not faulted in again); the bytes do
     /// not depend on the number of threads.
-    pub(crate) fn lines_of(
+    pub(crate) fn records(
         &mut self,
         n: usize,
-        line: impl Fn(&mut Vec<u8>, usize) + Sync,
+        record: impl Fn(&mut Vec<u8>, usize) + Sync,
     ) -> Result<(), MeshIoError> {
         use rayon::prelude::*;
-        let blocks = n.div_ceil(TEXT_BLOCK).min(4 * rayon::current_num_threads());
+        let blocks = n
+            .div_ceil(RECORD_BLOCK)
+            .min(4 * rayon::current_num_threads());
         let mut texts = vec![Vec::new(); blocks];
-        for start in (0..n).step_by(blocks.max(1) * TEXT_BLOCK) {
+        for start in (0..n).step_by(blocks.max(1) * RECORD_BLOCK) {
             texts.par_iter_mut().enumerate().for_each(|(b, text)| {
                 text.clear();
-                let first = (start + b * TEXT_BLOCK).min(n);
-                for i in first..(first + TEXT_BLOCK).min(n) {
-                    line(text, i);
+                let first = (start + b * RECORD_BLOCK).min(n);
+                for i in first..(first + RECORD_BLOCK).min(n) {
+                    record(text, i);
                 }
             });
             self.w.write_all(&self.buf)?;
@@ -243,24 +246,27 @@ pub(crate) fn push_vec3(buf: &mut Vec<u8>, v: [f32; 3]) {
 
 #[cfg(test)]
 mod tests {
-    use crate::io::{write_obj, write_ply_ascii, write_stl_ascii};
+    use crate::io::{write_obj, write_ply, write_ply_ascii, write_stl, write_stl_ascii};
     use crate::mesh::face_normals_into;
     use crate::mesh::test_shapes::sphere;
 
-    /// The text formats' bytes do not depend on the number of threads that make them (blocks
+    /// The text formats' bytes and the binary ones' do not depend on the number of threads that
+    /// make them (blocks
     /// of 7 items in tests, so batches of 28 or 84 items: many of each, the last one short).
     #[test]
-    fn text_is_the_same_on_any_number_of_threads() {
+    fn records_are_the_same_on_any_number_of_threads() {
         let mut s = sphere(3, 1.0);
         face_normals_into(&mut s);
         let texts = |threads| {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
             pool.build().unwrap().install(|| {
-                let (mut obj, mut ply, mut stl) = (Vec::new(), Vec::new(), Vec::new());
-                write_obj(&mut obj, &s).unwrap();
-                write_ply_ascii(&mut ply, &s).unwrap();
-                write_stl_ascii(&mut stl, &s).unwrap();
-                [obj, ply, stl]
+                let mut out = [(); 5].map(|_| Vec::new());
+                write_obj(&mut out[0], &s).unwrap();
+                write_ply_ascii(&mut out[1], &s).unwrap();
+                write_stl_ascii(&mut out[2], &s).unwrap();
+                write_stl(&mut out[3], &s).unwrap();
+                write_ply(&mut out[4], &s).unwrap();
+                out
             })
         };
         let one = texts(1);

@@ -30,11 +30,11 @@ pub fn write_obj<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
         mesh.triangles.len()
     )?;
     let (pos, nrm, tris) = (&mesh.positions, &mesh.normals, &mesh.triangles);
-    out.lines_of(pos.len(), |b, i| put_line(b, b"v", &pos[i]))?;
+    out.records(pos.len(), |b, i| put_line(b, b"v", &pos[i]))?;
     if normals {
-        out.lines_of(nrm.len(), |b, i| put_line(b, b"vn", &nrm[i]))?;
+        out.records(nrm.len(), |b, i| put_line(b, b"vn", &nrm[i]))?;
     }
-    out.lines_of(tris.len(), |b, t| {
+    out.records(tris.len(), |b, t| {
         b.push(b'f');
         for &i in &tris[t] {
             let i = u64::from(i) + 1;

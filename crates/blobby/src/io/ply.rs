@@ -53,21 +53,19 @@ pub fn write_ply<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     let mut out = Chunked::new(w);
     out.buf
         .extend_from_slice(header(mesh, "binary_little_endian").as_bytes());
-    for (i, p) in mesh.positions.iter().enumerate() {
-        push_vec3(&mut out.buf, *p);
+    out.records(mesh.positions.len(), |b, i| {
+        push_vec3(b, mesh.positions[i]);
         if normals {
-            push_vec3(&mut out.buf, mesh.normals[i]);
+            push_vec3(b, mesh.normals[i]);
         }
-        out.maybe_flush()?;
-    }
-    for t in &mesh.triangles {
-        out.buf.push(3);
-        for &i in t {
+    })?;
+    out.records(mesh.triangles.len(), |b, t| {
+        b.push(3);
+        for &i in &mesh.triangles[t] {
             // In range of i32 by check_ply.
-            out.buf.extend_from_slice(&(i as i32).to_le_bytes());
+            b.extend_from_slice(&(i as i32).to_le_bytes());
         }
-        out.maybe_flush()?;
-    }
+    })?;
     out.finish()
 }
 
@@ -77,7 +75,7 @@ pub fn write_ply_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     let normals = has_normals(mesh);
     let mut out = Chunked::new(w);
     out.buf.extend_from_slice(header(mesh, "ascii").as_bytes());
-    out.lines_of(mesh.positions.len(), |b, i| {
+    out.records(mesh.positions.len(), |b, i| {
         let n = if normals { &mesh.normals[i][..] } else { &[] };
         for (c, &x) in mesh.positions[i].iter().chain(n).enumerate() {
             if c > 0 {
@@ -87,7 +85,7 @@ pub fn write_ply_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
         }
         b.push(b'\n');
     })?;
-    out.lines_of(mesh.triangles.len(), |b, t| {
+    out.records(mesh.triangles.len(), |b, t| {
         b.push(b'3');
         for &i in &mesh.triangles[t] {
             b.push(b' ');

@@ -33,15 +33,14 @@ pub fn write_stl<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     header[..text.len()].copy_from_slice(text);
     out.buf.extend_from_slice(&header);
     out.buf.extend_from_slice(&count.to_le_bytes());
-    for t in &mesh.triangles {
-        let [a, b, c] = t.map(|i| mesh.positions[i as usize]);
-        push_vec3(&mut out.buf, unit_normal(a, b, c));
-        push_vec3(&mut out.buf, a);
-        push_vec3(&mut out.buf, b);
-        push_vec3(&mut out.buf, c);
-        out.buf.extend_from_slice(&[0, 0]);
-        out.maybe_flush()?;
-    }
+    out.records(mesh.triangles.len(), |buf, t| {
+        let [a, b, c] = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
+        push_vec3(buf, unit_normal(a, b, c));
+        push_vec3(buf, a);
+        push_vec3(buf, b);
+        push_vec3(buf, c);
+        buf.extend_from_slice(&[0, 0]);
+    })?;
     out.finish()
 }
 
@@ -202,7 +201,7 @@ pub fn write_stl_ascii<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     check_mesh(F, mesh)?;
     let mut out = Chunked::new(w);
     out.buf.extend_from_slice(b"solid blobby\n");
-    out.lines_of(mesh.triangles.len(), |buf, t| {
+    out.records(mesh.triangles.len(), |buf, t| {
         let [a, b, c] = mesh.triangles[t].map(|i| mesh.positions[i as usize]);
         let n = unit_normal(a, b, c);
         put_line(buf, b"  facet normal", &n);
