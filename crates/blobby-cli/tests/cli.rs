@@ -1,80 +1,9 @@
 //! The `blobby` binary end to end: exit codes, messages, no partial output, determinism.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn blobby(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_blobby"))
-        .args(args)
-        .output()
-        .expect("run blobby")
-}
-
-/// A scratch directory, removed when dropped.
-struct TempDir(PathBuf);
-
-impl std::ops::Deref for TempDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl AsRef<Path> for TempDir {
-    fn as_ref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-fn tmpdir(name: &str) -> TempDir {
-    let d = std::env::temp_dir().join(format!("blobby-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    TempDir(d)
-}
-
-fn examples() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// Runs `args` (with `-o OUT` appended) and expects exit status 2, a message containing each
-/// of `needles`, and no output file.
-fn expect_bad_input(dir: &Path, args: &[&str], needles: &[&str]) {
-    let out = dir.join("out.ply");
-    let mut a: Vec<&str> = args.to_vec();
-    let o = out.to_str().unwrap();
-    a.extend(["-o", o]);
-    let r = blobby(&a);
-    let msg = stderr(&r);
-    assert_eq!(r.status.code(), Some(2), "{args:?}: {msg}");
-    for n in needles {
-        assert!(msg.contains(n), "{args:?}: message {msg:?} lacks {n:?}");
-    }
-    assert!(!msg.contains("panicked"), "{msg}");
-    assert!(!out.exists(), "{args:?} left an output file");
-    let leftovers: Vec<_> = std::fs::read_dir(dir)
-        .unwrap()
-        .filter_map(|e| e.ok())
-        .filter(|e| e.file_name().to_string_lossy().contains("out.ply"))
-        .collect();
-    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
-}
-
-fn write(dir: &Path, name: &str, text: &[u8]) -> String {
-    let p = dir.join(name);
-    std::fs::write(&p, text).unwrap();
-    p.to_str().unwrap().to_owned()
-}
+use common::*;
+use std::path::Path;
 
 #[test]
 fn bad_scenes_exit_2_with_a_located_message() {
@@ -370,9 +299,7 @@ fn skin_and_bone_from_one_scan() {
         "--volume",
         ps,
         "--iso",
-        "-500",
-        "--iso",
-        "300",
+        "skin=-500,bone=300",
         "-o",
         glb.to_str().unwrap(),
     ]);
@@ -380,7 +307,7 @@ fn skin_and_bone_from_one_scan() {
     let bytes = std::fs::read(&glb).unwrap();
     let text = String::from_utf8_lossy(&bytes);
     assert!(
-        text.contains("iso--500") && text.contains("iso-300"),
+        text.contains("\"skin\"") && text.contains("\"bone\""),
         "mesh names in the glTF JSON"
     );
     // ... and into one PLY per level, each closed.
@@ -398,8 +325,8 @@ fn skin_and_bone_from_one_scan() {
         "--close",
     ]);
     assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
-    let skin = blobby::io::read_mesh(&d.join("head.iso--500.ply")).unwrap();
-    let bone = blobby::io::read_mesh(&d.join("head.iso-300.ply")).unwrap();
+    let skin = blobby::io::read_mesh(&d.join("head.iso_m500.ply")).unwrap();
+    let bone = blobby::io::read_mesh(&d.join("head.iso_300.ply")).unwrap();
     let (rs, rb) = (blobby::mesh::validate(&skin), blobby::mesh::validate(&bone));
     assert!(
         rs.is_closed_manifold() && rb.is_closed_manifold(),
@@ -708,7 +635,7 @@ fn volume_flags_are_checked_not_ignored() {
     ]);
     assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
     assert!(
-        stderr(&r).contains("iso--500") && stderr(&r).contains("iso-300"),
+        stderr(&r).contains("iso_m500") && stderr(&r).contains("iso_300"),
         "{}",
         stderr(&r)
     );
@@ -718,8 +645,8 @@ fn volume_flags_are_checked_not_ignored() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     assert!(
-        names.contains(&"multi.iso--500.stl".to_owned())
-            && names.contains(&"multi.iso-300.stl".to_owned()),
+        names.contains(&"multi.iso_m500.stl".to_owned())
+            && names.contains(&"multi.iso_300.stl".to_owned()),
         "{names:?}"
     );
     assert!(!names.iter().any(|n| n.contains(".part-")), "{names:?}");

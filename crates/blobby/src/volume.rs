@@ -381,6 +381,50 @@ impl fmt::Debug for Volume {
     }
 }
 
+/// The anatomical convention of a scan's world axes: which way +x and +y point.
+///
+/// DICOM's patient frame is LPS (+x to the patient's left, +y posterior, +z superior); NIfTI's
+/// and most neuroimaging tools' is RAS (+x right, +y anterior, +z superior). The two differ
+/// by a half turn about z, `(x, y, z) -> (-x, -y, z)`, which keeps handedness (a mesh keeps
+/// its triangles facing out).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "UPPERCASE")]
+pub enum Frame {
+    /// Left, posterior, superior (DICOM).
+    Lps,
+    /// Right, anterior, superior (NIfTI).
+    Ras,
+}
+
+impl Frame {
+    /// "LPS" or "RAS".
+    pub fn name(self) -> &'static str {
+        match self {
+            Frame::Lps => "LPS",
+            Frame::Ras => "RAS",
+        }
+    }
+
+    /// The frame an NRRD `space` names, if it is one of these two (3D or with time).
+    pub fn from_nrrd_space(space: &str) -> Option<Frame> {
+        match space.to_ascii_lowercase().as_str() {
+            "left-posterior-superior" | "lps" | "left-posterior-superior-time" | "lpst" => {
+                Some(Frame::Lps)
+            }
+            "right-anterior-superior" | "ras" | "right-anterior-superior-time" | "rast" => {
+                Some(Frame::Ras)
+            }
+            _ => None,
+        }
+    }
+}
+
+impl fmt::Display for Frame {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Identity axes (unit spacing, no rotation).
 const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
@@ -418,6 +462,18 @@ impl Volume {
             [0.0, spacing[1], 0.0],
             [0.0, 0.0, spacing[2]],
         ];
+        self
+    }
+
+    /// The volume with its world frame converted from `from` to `to` (LPS and RAS differ by
+    /// the signs of x and y: origin and axes are negated there; the samples do not move).
+    pub fn in_frame(mut self, from: Frame, to: Frame) -> Self {
+        if from != to {
+            for v in std::iter::once(&mut self.origin).chain(self.axes.iter_mut()) {
+                v[0] = -v[0];
+                v[1] = -v[1];
+            }
+        }
         self
     }
 

@@ -464,15 +464,31 @@ fn npy_round_trips_c_and_fortran_order() {
             let opts = NpyWriteOptions::new().fortran_order(fortran).endian(endian);
             write_npy_with(&p, &vol, &opts).unwrap();
             let back = read_npy(&p).unwrap();
-            // .npy has no geometry: unit spacing, origin 0.
-            assert_round_trip(&plain, &back, 0.0, &format!("fortran {fortran} {endian:?}"));
+            let what = format!("fortran {fortran} {endian:?}");
+            if fortran {
+                // .npy has no geometry: unit spacing, origin 0.
+                assert_round_trip(&plain, &back, 0.0, &what);
+            } else {
+                // Stored z fastest, with the frame that puts array axis a on world axis a:
+                // every voxel at the same world point with the same value.
+                let [nx, ny, nz] = vol.dims;
+                assert_eq!(back.dims, [nz, ny, nx], "{what}");
+                assert_eq!(back.axes, blobby::io::npy::C_ORDER_AXES, "{what}");
+                for (i, j, k) in [(0, 0, 0), (3, 5, 7), (nx - 1, ny - 1, nz - 1), (1, 30, 2)] {
+                    let a = plain.data.get_f64(i + nx * (j + ny * k));
+                    let b = back.data.get_f64(k + nz * (j + ny * i));
+                    assert_eq!(a, b, "{what}: voxel ({i}, {j}, {k})");
+                    let w = back.index_to_world([k as f64, j as f64, i as f64]);
+                    assert_eq!(w, plain.index_to_world([i as f64, j as f64, k as f64]));
+                }
+            }
         }
     }
-    // The header says what NumPy would see.
+    // The header says what NumPy would see: shape (nx, ny, nz) in either order.
     write_npy(&d.path("c.npy"), &vol).unwrap();
     let bytes = std::fs::read(d.path("c.npy")).unwrap();
     let text = String::from_utf8_lossy(&bytes[..128]);
-    assert!(text.contains("'shape': (32, 36, 40)"), "{text}");
+    assert!(text.contains("'shape': (40, 36, 32)"), "{text}");
     assert!(text.contains("'descr': '<i2'"), "{text}");
     write_npy_with(
         &d.path("f.npy"),
@@ -497,8 +513,10 @@ fn npy_round_trips_c_and_fortran_order() {
         let p = d.write("v2.npy", &f);
         let v = read_npy(&p).unwrap();
         assert_eq!(v.dims, [3, 1, 2]);
-        // array[k, j, i] = voxel (i, j, k): array[1, 0, 2] is element 5.
+        // Stored as it is: array[1, 0, 2] is element 5, storage voxel (2, 0, 1), placed at
+        // world (1, 0, 2) as NumPy indexes it.
         assert_eq!(v.get(2, 0, 1), 7.5);
+        assert_eq!(v.index_to_world([2.0, 0.0, 1.0]), [1.0, 0.0, 2.0]);
     }
     for vol in every_type_volumes() {
         let p = d.path("t.npy");
@@ -542,7 +560,11 @@ fn raw_round_trips_with_options() {
     let p = d.write("t.raw", &[1u8; 17]);
     let e = read_raw(&p, &opts).unwrap_err();
     assert!(matches!(e, RawError::Trailing { .. }), "{e}");
-    assert_err_mentions(&e, &p, &["17 bytes", "exactly 16", "allow_trailing"]);
+    assert_err_mentions(&e, &p, &["17 bytes", "exactly 16", "wrong dimensions"]);
+    assert!(
+        !e.to_string().contains("allow_trailing"),
+        "a library name in a message: {e}"
+    );
     let v = read_raw(&p, &opts.clone().allow_trailing(true)).unwrap();
     assert_eq!(v.data, VolumeData::U16(vec![0x0101; 8]));
     assert_eq!(v.spacing(), [1.0, 2.0, 3.0]);
@@ -820,7 +842,7 @@ fn truncated_data_fails_everywhere() {
     let p = d.path("t.npy");
     write_npy(&p, &vol).unwrap();
     cut(&p, 1);
-    assert_read_fails(&p, &["truncated", "(32, 36, 40)"]);
+    assert_read_fails(&p, &["truncated", "(40, 36, 32)"]);
     let p = d.path("t.raw");
     write_raw(&p, &vol, Endian::Little).unwrap();
     cut(&p, 1);

@@ -37,8 +37,51 @@ const TRIANGLES: u32 = 4;
 /// Base colour of the material [`write_glb`] gives its mesh (light grey, opaque).
 pub const DEFAULT_COLOR: [f32; 4] = [0.8, 0.8, 0.8, 1.0];
 
+/// Which axis of a glTF file is up.
+///
+/// glTF's specification makes +Y up (and units metres); blobby's scenes, like Blender's, are
+/// +Z up. [`UpAxis::Y`], the default, converts: a point `(x, y, z)` of blobby's world is
+/// written as `(x, z, -y)` (a rotation about the x axis, as Blender's glTF exporter does), and
+/// read back by the inverse, `(x, y, z)` of the file becoming `(x, -z, y)`. Both only move
+/// and negate components, so a round trip gives the same bits. [`UpAxis::Z`] writes
+/// blobby's coordinates unchanged (viewers then show a z-up model on its back) and records
+/// it in the file (`asset.extras.up = "z"`), so that the reader takes such a file unchanged.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum UpAxis {
+    /// +Y up, as glTF specifies: z-up coordinates are rotated on write and back on read.
+    #[default]
+    Y,
+    /// Coordinates as they are (+Z up), marked in the file.
+    Z,
+}
+
+/// How glTF files are written and read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GlbOptions {
+    /// The file's up axis (see [`UpAxis`]).
+    pub up: UpAxis,
+}
+
+impl GlbOptions {
+    /// Options with the given up axis.
+    pub fn up(up: UpAxis) -> GlbOptions {
+        GlbOptions { up }
+    }
+}
+
+/// blobby's z-up world to a y-up file.
+fn z_up_to_y_up(p: [f32; 3]) -> [f32; 3] {
+    [p[0], p[2], -p[1]]
+}
+
+/// A y-up file to blobby's z-up world (the inverse of [`z_up_to_y_up`]).
+fn y_up_to_z_up(p: [f32; 3]) -> [f32; 3] {
+    [p[0], -p[2], p[1]]
+}
+
 /// Writes `mesh` as a binary glTF file with a single mesh named "blobby" coloured
-/// [`DEFAULT_COLOR`].
+/// [`DEFAULT_COLOR`], y-up ([`UpAxis`]).
 pub fn write_glb<W: Write>(w: W, mesh: &Mesh) -> Result<(), MeshIoError> {
     write_glb_multi(w, &[("blobby", mesh, DEFAULT_COLOR)])
 }
@@ -59,11 +102,24 @@ fn jv(v: &[f32]) -> Value {
 /// Writes several meshes into one binary glTF file, each with its own name, node, mesh and
 /// material of the given linear RGBA base colour (components clamped to `[0, 1]`; alpha
 /// below 1 selects blending). Meshes without triangles become nodes without geometry.
-/// Positions of meshes with triangles must be finite.
+/// Positions of meshes with triangles must be finite. The file is y-up ([`UpAxis`]).
 pub fn write_glb_multi<W: Write>(
     w: W,
     meshes: &[(&str, &Mesh, [f32; 4])],
 ) -> Result<(), MeshIoError> {
+    write_glb_parts(w, meshes, &GlbOptions::default())
+}
+
+/// [`write_glb_multi`] with a choice of up axis.
+pub fn write_glb_parts<W: Write>(
+    w: W,
+    meshes: &[(&str, &Mesh, [f32; 4])],
+    opts: &GlbOptions,
+) -> Result<(), MeshIoError> {
+    let to_file: fn([f32; 3]) -> [f32; 3] = match opts.up {
+        UpAxis::Y => z_up_to_y_up,
+        UpAxis::Z => |p| p,
+    };
     for (name, m, color) in meshes {
         check_mesh(F, m)?;
         if u32::try_from(m.positions.len()).is_err() {
@@ -119,6 +175,7 @@ pub fn write_glb_multi<W: Write>(
             let mut min = [f32::INFINITY; 3];
             let mut max = [f32::NEG_INFINITY; 3];
             for p in &m.positions {
+                let p = to_file(*p);
                 for k in 0..3 {
                     min[k] = min[k].min(p[k]);
                     max[k] = max[k].max(p[k]);
@@ -183,10 +240,11 @@ pub fn write_glb_multi<W: Write>(
     let bin_len = offset;
 
     let mut root = serde_json::Map::new();
-    root.insert(
-        "asset".into(),
-        json!({"version": "2.0", "generator": "blobby"}),
-    );
+    let mut asset = json!({"version": "2.0", "generator": "blobby"});
+    if opts.up == UpAxis::Z {
+        asset["extras"] = json!({"up": "z"});
+    }
+    root.insert("asset".into(), asset);
     root.insert("scene".into(), json!(0));
     let scene = if nodes.is_empty() {
         json!({})
@@ -238,12 +296,12 @@ pub fn write_glb_multi<W: Write>(
                 continue;
             }
             for p in &m.positions {
-                push_vec3(&mut out.buf, *p);
+                push_vec3(&mut out.buf, to_file(*p));
                 out.maybe_flush()?;
             }
             if has_normals(m) {
                 for n in &m.normals {
-                    push_vec3(&mut out.buf, *n);
+                    push_vec3(&mut out.buf, to_file(*n));
                     out.maybe_flush()?;
                 }
             }
@@ -286,6 +344,8 @@ struct Root {
 #[derive(Deserialize)]
 struct Asset {
     version: String,
+    #[serde(default)]
+    extras: Option<Value>,
 }
 
 #[derive(Deserialize)]
@@ -599,8 +659,16 @@ fn split_chunks(data: &[u8]) -> Result<(&[u8], &[u8]), MeshIoError> {
     Ok((json, bin))
 }
 
-/// Reads a binary glTF file into one mesh (see the module documentation).
+/// Reads a binary glTF file into one mesh (see the module documentation), in blobby's
+/// z-up world: a y-up file (the glTF standard) is rotated back ([`UpAxis`]).
 pub fn read_glb<R: Read>(r: R) -> Result<Mesh, MeshIoError> {
+    read_glb_with(r, &GlbOptions::default())
+}
+
+/// [`read_glb`] with a choice of up axis: with [`UpAxis::Y`] a file is rotated from y-up to
+/// z-up unless it says it is z-up (`asset.extras.up = "z"`, as blobby writes with
+/// [`UpAxis::Z`]); with [`UpAxis::Z`] coordinates are taken as they are.
+pub fn read_glb_with<R: Read>(r: R, opts: &GlbOptions) -> Result<Mesh, MeshIoError> {
     let data = read_all(r)?;
     let (json, bin) = split_chunks(&data)?;
     let json = json
@@ -721,6 +789,18 @@ pub fn read_glb<R: Read>(r: R) -> Result<Mesh, MeshIoError> {
     if !all_normals {
         out.normals.clear();
     }
+    let marked_z = root
+        .asset
+        .extras
+        .as_ref()
+        .and_then(|e| e.get("up"))
+        .and_then(|u| u.as_str())
+        .is_some_and(|u| u.eq_ignore_ascii_case("z"));
+    if opts.up == UpAxis::Y && !marked_z {
+        for p in out.positions.iter_mut().chain(out.normals.iter_mut()) {
+            *p = y_up_to_z_up(*p);
+        }
+    }
     Ok(out)
 }
 
@@ -756,13 +836,54 @@ mod tests {
     }
 
     #[test]
+    fn up_axis_conversion_round_trips_exactly() {
+        // A tall box: z-up in blobby, so its height must be along +y in the file.
+        let mut m = cube();
+        for p in &mut m.positions {
+            *p = [p[0] - 0.5, p[1] * 2.0 - 0.3, p[2] * 5.0 + 0.25];
+        }
+        face_normals_into(&mut m);
+        let y = write(&m);
+        let j = json_of(&y);
+        assert_eq!(j["accessors"][0]["min"], json!([-0.5, 0.25, -1.7]));
+        assert_eq!(j["accessors"][0]["max"], json!([0.5, 5.25, 0.3]));
+        assert!(j["asset"].get("extras").is_none());
+        let back = read_glb(&y[..]).unwrap();
+        assert_eq!(back.positions, m.positions);
+        assert_eq!(back.normals, m.normals);
+        assert_eq!(back.triangles, m.triangles);
+        assert!(validate(&back).is_closed_manifold());
+        // Taken as stored, the file is the rotated box (y up, its normals rotated alike).
+        let raw = read_glb_with(&y[..], &GlbOptions::up(UpAxis::Z)).unwrap();
+        for (r, p) in raw.positions.iter().zip(&m.positions) {
+            assert_eq!(*r, [p[0], p[2], -p[1]]);
+        }
+        assert!(
+            validate(&raw).volume > 0.0,
+            "the rotation keeps triangles facing out"
+        );
+        // Written z-up, the file says so, and the default reader leaves it unchanged.
+        let mut z = Vec::new();
+        write_glb_parts(
+            &mut z,
+            &[("m", &m, DEFAULT_COLOR)],
+            &GlbOptions::up(UpAxis::Z),
+        )
+        .unwrap();
+        assert_eq!(json_of(&z)["asset"]["extras"]["up"], "z");
+        assert_eq!(json_of(&z)["accessors"][0]["max"], json!([0.5, 1.7, 5.25]));
+        assert_eq!(read_glb(&z[..]).unwrap().positions, m.positions);
+    }
+
+    #[test]
     fn json_structure() {
         let m = cube();
         let j = json_of(&write(&m));
         assert_eq!(j["asset"]["version"], "2.0");
         assert_eq!(j["asset"]["generator"], "blobby");
-        assert_eq!(j["accessors"][0]["min"], json!([0.0, 0.0, 0.0]));
-        assert_eq!(j["accessors"][0]["max"], json!([1.0, 1.0, 1.0]));
+        // The unit cube [0, 1]^3, z-up, is written y-up: (x, y, z) -> (x, z, -y).
+        assert_eq!(j["accessors"][0]["min"], json!([0.0, 0.0, -1.0]));
+        assert_eq!(j["accessors"][0]["max"], json!([1.0, 1.0, 0.0]));
         assert_eq!(j["accessors"][1]["componentType"], UNSIGNED_INT);
         assert_eq!(j["accessors"][1]["count"], 36);
         assert_eq!(
@@ -874,12 +995,19 @@ mod tests {
             "accessors":[{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3"},
                          {"bufferView":0,"byteOffset":12,"componentType":5126,"count":3,"type":"VEC3"},
                          {"bufferView":1,"componentType":5123,"count":3,"type":"SCALAR"}]}"#;
-        let m = read_glb(&glb(json, &bin)[..]).unwrap();
+        let m = read_glb_with(&glb(json, &bin)[..], &GlbOptions::up(UpAxis::Z)).unwrap();
         assert_eq!(
             m.positions,
             vec![[10.0, 0.0, 0.0], [11.0, 0.0, 0.0], [10.0, 1.0, 0.0]]
         );
         assert_eq!(m.normals, vec![[0.0, 0.0, -1.0]; 3]);
+        // Read into blobby's z-up world, the file's +y is +z and its +z is -y.
+        let zup = read_glb(&glb(json, &bin)[..]).unwrap();
+        assert_eq!(
+            zup.positions,
+            vec![[10.0, -0.0, 0.0], [11.0, -0.0, 0.0], [10.0, -0.0, 1.0]]
+        );
+        assert_eq!(zup.normals, vec![[0.0, 1.0, 0.0]; 3]);
         // Mirrored: winding flipped so the face normal still agrees with the normals.
         assert_eq!(m.triangles, vec![[0, 2, 1]]);
 

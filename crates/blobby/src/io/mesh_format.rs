@@ -4,6 +4,7 @@ use std::fmt;
 use std::fs::{self, File};
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use crate::mesh::Mesh;
@@ -183,17 +184,67 @@ pub fn read_mesh(path: &Path) -> Result<Mesh, MeshIoError> {
 
 static TEMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// Removes the temporary file unless disarmed (also on panic).
-struct TempGuard {
+/// The temporary files of writes in progress, for [`remove_temporary_files`].
+static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+fn pending() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    PENDING.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A temporary file of a write in progress: removed when dropped (also on panic) unless
+/// [`TemporaryFile::keep`] is called, and listed until then for [`remove_temporary_files`],
+/// so that a program interrupted by a signal can remove it before it exits.
+#[derive(Debug)]
+pub struct TemporaryFile {
     path: Option<PathBuf>,
 }
 
-impl Drop for TempGuard {
-    fn drop(&mut self) {
+impl TemporaryFile {
+    /// Takes charge of `path` (a file this process has just created).
+    pub fn new(path: PathBuf) -> TemporaryFile {
+        pending().push(path.clone());
+        TemporaryFile { path: Some(path) }
+    }
+
+    /// The file's path.
+    pub fn path(&self) -> &Path {
+        self.path.as_deref().unwrap_or(Path::new(""))
+    }
+
+    /// The file is no longer temporary (it was renamed onto its target): not removed.
+    pub fn keep(mut self) {
         if let Some(p) = self.path.take() {
-            let _ = fs::remove_file(p);
+            unlist(&p);
         }
     }
+}
+
+fn unlist(p: &Path) {
+    let mut list = pending();
+    if let Some(i) = list.iter().rposition(|q| q == p) {
+        list.swap_remove(i);
+    }
+}
+
+impl Drop for TemporaryFile {
+    fn drop(&mut self) {
+        if let Some(p) = self.path.take() {
+            let _ = fs::remove_file(&p);
+            unlist(&p);
+        }
+    }
+}
+
+/// Removes the temporary files of every write in progress ([`write_atomic`], and any
+/// [`TemporaryFile`]), and returns how many there were. For a program's signal handler
+/// thread, just before it exits: the writes themselves are not stopped, so call it only when
+/// the process is about to end.
+pub fn remove_temporary_files() -> usize {
+    let list = std::mem::take(&mut *pending());
+    for p in &list {
+        let _ = fs::remove_file(p);
+    }
+    list.len()
 }
 
 /// Writes a file atomically: `f` writes into a buffered temporary file
@@ -236,9 +287,7 @@ pub fn write_atomic(
                 Err(e) => return Err(e.into()),
             }
         };
-        let mut guard = TempGuard {
-            path: Some(tmp.clone()),
-        };
+        let guard = TemporaryFile::new(tmp.clone());
         let mut w = BufWriter::with_capacity(1 << 20, file);
         f(&mut w)?;
         let file = w
@@ -247,7 +296,7 @@ pub fn write_atomic(
         file.sync_all()?;
         drop(file);
         fs::rename(&tmp, path)?;
-        guard.path = None;
+        guard.keep();
         // Best effort: make the rename itself durable.
         #[cfg(unix)]
         if let Ok(d) = File::open(&dir) {

@@ -18,8 +18,11 @@ pub mod stl;
 pub mod volume_format;
 pub mod vtk;
 
-pub use gltf::{read_glb, write_glb, write_glb_multi};
-pub use mesh_format::{MeshFormat, MeshIoError, read_mesh, write_atomic, write_mesh};
+pub use gltf::{GlbOptions, UpAxis, read_glb, write_glb, write_glb_multi};
+pub use mesh_format::{
+    MeshFormat, MeshIoError, TemporaryFile, read_mesh, remove_temporary_files, write_atomic,
+    write_mesh,
+};
 pub use obj::{read_obj, write_obj};
 pub use ply::{read_ply, write_ply, write_ply_ascii};
 pub use stl::{read_stl, write_stl, write_stl_ascii};

@@ -7,19 +7,24 @@
 //! exactly three integers. Other dtypes (bool, float16, complex, strings, records) are refused with
 //! an error naming the `descr`.
 //!
-//! Axis order (the volume is always x fastest, voxel `(i, j, k)` at `i + nx * (j + ny * k)`):
+//! Axes follow NumPy's indexing and `skimage.measure.marching_cubes`: array axis `a` is
+//! world axis `a`, so `array[i, j, k]` sits at world `(i, j, k)` (times the spacing), and the
+//! same array saved in C order or in Fortran order gives the same volume in the world. The
+//! bytes are used as they are, without transposing:
 //!
+//! * Fortran order (`fortran_order: True`): the first index varies fastest, so the storage
+//!   is x fastest with the identity frame and dims `shape`.
 //! * C order (`fortran_order: False`, NumPy's default): the last index varies fastest, so
-//!   `shape = (nz, ny, nx)` and `array[k, j, i]` is voxel `(i, j, k)`.
-//! * Fortran order (`fortran_order: True`): the first index varies fastest, so
-//!   `shape = (nx, ny, nz)` and `array[i, j, k]` is voxel `(i, j, k)`.
+//!   storage axis 0 is array axis 2: the volume has dims `shape` reversed and the frame
+//!   [`C_ORDER_AXES`] (storage axis 0 steps along world z, storage axis 2 along world x).
 //!
-//! In both cases the bytes are used as they are, without transposing. A `.npy` file has no
-//! geometry: the volume gets unit spacing and origin 0 (set them with
-//! [`Volume::with_spacing`], [`Volume::with_axes`], [`Volume::with_origin`]).
+//! A `.npy` file has no geometry beyond that: unit spacing and origin 0 (set them with
+//! [`Volume::with_axes`], [`Volume::with_origin`]; the command line's `--spacing` is in
+//! array-axis order).
 //!
-//! Writer: version 1.0 (2.0 if the header needs it), little-endian, C order, `shape = (nz,
-//! ny, nx)`, header padded to a multiple of 64 bytes.
+//! Writer: version 1.0 (2.0 if the header needs it), little-endian, Fortran order by default
+//! (C order transposes the values), `shape = (nx, ny, nz)`, header padded to a multiple of 64
+//! bytes.
 //!
 //! ```
 //! use blobby::io::npy::{read_npy, write_npy};
@@ -44,7 +49,7 @@ use crate::io::raw::{
     UNKNOWN_LENGTH_CAPACITY, has_more, read_full, read_values, rescale_message, shorten,
     voxel_count_u64, write_values,
 };
-use crate::volume::{Endian, ScalarType, Volume, VolumeError};
+use crate::volume::{Endian, ScalarType, Volume, VolumeData, VolumeError};
 
 /// The magic string at the start of every `.npy` file.
 pub const MAGIC: &[u8; 6] = b"\x93NUMPY";
@@ -207,20 +212,30 @@ pub fn read_npy_header(path: &Path) -> Result<NpyHeader, NpyError> {
 }
 
 /// Options for [`write_npy_with`]: memory order and byte order.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NpyWriteOptions {
     fortran_order: bool,
     endian: Endian,
 }
 
+impl Default for NpyWriteOptions {
+    fn default() -> Self {
+        NpyWriteOptions {
+            fortran_order: true,
+            endian: Endian::Little,
+        }
+    }
+}
+
 impl NpyWriteOptions {
-    /// C order, little-endian (the default).
+    /// Fortran order, little-endian (the default).
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// Fortran order (`shape = (nx, ny, nz)`) instead of C order (`shape = (nz, ny, nx)`).
-    /// The data bytes are the same either way (x fastest).
+    /// Fortran order (the default: the volume's bytes as they are, x fastest) or C order (the
+    /// values transposed, z fastest). Either way `shape = (nx, ny, nz)` and `array[i, j, k]`
+    /// is voxel `(i, j, k)`, as NumPy and scikit-image index it.
     pub fn fortran_order(mut self, fortran: bool) -> Self {
         self.fortran_order = fortran;
         self
@@ -233,7 +248,8 @@ impl NpyWriteOptions {
     }
 }
 
-/// Writes a volume as a little-endian, C-order `.npy` file with `shape = (nz, ny, nx)`.
+/// Writes a volume as a little-endian, Fortran-order `.npy` file with `shape = (nx, ny, nz)`
+/// (`array[i, j, k]` is voxel `(i, j, k)`; NumPy reads it as any other array).
 ///
 /// The geometry is not stored. A volume with a rescale is refused.
 pub fn write_npy(path: &Path, vol: &Volume) -> Result<(), NpyError> {
@@ -252,18 +268,22 @@ pub fn write_npy_with(path: &Path, vol: &Volume, opts: &NpyWriteOptions) -> Resu
             what: rescale_message(vol, ".npy files"),
         });
     }
-    let [nx, ny, nz] = vol.dims;
-    let shape = if opts.fortran_order {
-        [nx, ny, nz]
+    // Either way array[i, j, k] is voxel (i, j, k): C order stores the values transposed.
+    let shape = vol.dims;
+    let transposed;
+    let data = if opts.fortran_order {
+        &vol.data
     } else {
-        [nz, ny, nx]
+        transposed =
+            crate::volume::with_data!(&vol.data, v => VolumeData::from(reversed(v, vol.dims)));
+        &transposed
     };
     let big = opts.endian.is_big();
     let head = header_bytes(vol.scalar_type(), opts.fortran_order, shape, big);
     let file = File::create(path).map_err(|e| io_err(path, e))?;
     let mut w = BufWriter::new(file);
     w.write_all(&head)
-        .and_then(|()| write_values(&mut w, &vol.data, big))
+        .and_then(|()| write_values(&mut w, data, big))
         .and_then(|()| w.flush())
         .map_err(|e| io_err(path, e))
 }
@@ -401,10 +421,32 @@ fn read_body<R: Read>(
             ),
         });
     }
-    Volume::new(dims, data).map_err(|source| NpyError::Volume {
+    let vol = Volume::new(dims, data).map_err(|source| NpyError::Volume {
         path: path.to_path_buf(),
         source,
+    })?;
+    Ok(if h.fortran_order {
+        vol
+    } else {
+        vol.with_axes(C_ORDER_AXES)
     })
+}
+
+/// The frame of a C-order array read as it is stored: storage axis 0 (fastest) is array axis
+/// 2, so it steps along world z; storage axis 2 is array axis 0, world x.
+pub const C_ORDER_AXES: [[f64; 3]; 3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]];
+
+/// The values of `v` (x fastest, dims `d`) with the axis order reversed (z fastest).
+fn reversed<T: Copy>(v: &[T], d: [usize; 3]) -> Vec<T> {
+    let mut out = Vec::with_capacity(v.len());
+    for i in 0..d[0] {
+        for j in 0..d[1] {
+            for k in 0..d[2] {
+                out.push(v[i + d[0] * (j + d[1] * k)]);
+            }
+        }
+    }
+    out
 }
 
 fn read_header_from<R: Read>(r: &mut R, path: &Path) -> Result<NpyHeader, NpyError> {

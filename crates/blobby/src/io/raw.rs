@@ -79,7 +79,7 @@ pub enum RawError {
     /// The file is longer than the header plus the data (and trailing bytes are not allowed).
     #[error(
         "{}: the file holds {found} bytes but {header_bytes} header + {} {scalar_type} need exactly {needed} \
-         (wrong dimensions or type? use allow_trailing to ignore extra bytes)",
+         (wrong dimensions, type or header size?)",
         path.display(), fmt_dims(*dims)
     )]
     Trailing {

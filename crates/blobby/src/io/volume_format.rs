@@ -8,7 +8,7 @@ use super::npy::{NpyError, read_npy};
 use super::nrrd::{NrrdError, read_nrrd};
 use super::raw::{RawError, RawOptions, read_raw};
 use super::vtk::{VtkError, read_vti, read_vtk_legacy};
-use crate::volume::Volume;
+use crate::volume::{Frame, Volume};
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
@@ -65,6 +65,10 @@ pub struct VolumeFile {
     pub format: VolumeFormat,
     /// A description (DICOM series description), when the format has one.
     pub description: Option<String>,
+    /// The anatomical frame of the world coordinates, when the file states one: DICOM is
+    /// LPS; NIfTI with an sform or qform is RAS; NRRD is what its `space` says. Other
+    /// formats (and NIfTI without either transform) say nothing.
+    pub frame: Option<Frame>,
 }
 
 /// Errors reading a volume.
@@ -183,9 +187,24 @@ pub fn detect(path: &Path) -> Result<VolumeFormat, VolumeIoError> {
 pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, VolumeIoError> {
     let format = detect(path)?;
     let mut description = None;
+    let mut frame = None;
     let volume = match format {
-        VolumeFormat::Nrrd => read_nrrd(path)?,
-        VolumeFormat::Nifti => read_nifti(path)?,
+        VolumeFormat::Nrrd => {
+            let v = read_nrrd(path)?;
+            frame = super::nrrd::read_header(path)?
+                .space
+                .as_deref()
+                .and_then(Frame::from_nrrd_space);
+            v
+        }
+        VolumeFormat::Nifti => {
+            let v = read_nifti(path)?;
+            let h = super::nifti::read_nifti_header(path)?;
+            if h.frame().0 != super::nifti::FrameSource::Pixdim {
+                frame = Some(Frame::Ras);
+            }
+            v
+        }
         VolumeFormat::Npy => read_npy(path)?,
         VolumeFormat::VtkLegacy => read_vtk_legacy(path)?,
         VolumeFormat::Vti => read_vti(path)?,
@@ -198,6 +217,7 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
         VolumeFormat::Dicom => {
             let s = read_dicom_series(path, &opts.dicom)?;
             description = Some(s.description.clone());
+            frame = Some(Frame::Lps);
             s.volume
         }
     };
@@ -205,5 +225,6 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
         volume,
         format,
         description,
+        frame,
     })
 }

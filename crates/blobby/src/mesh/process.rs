@@ -2,7 +2,9 @@
 //!
 //! * [`components`] and [`keep_largest_component`] split a mesh into its connected
 //!   components (triangles connected through shared vertices, found with a union-find over
-//!   the vertices) and keep the largest one.
+//!   the vertices) and keep the largest one; [`keep_largest_body`] keeps the largest closed
+//!   body together with the cavities inside it (a skull with its inner wall), and
+//!   [`drop_small_components`] removes pieces smaller than a size by triangles, area or volume.
 //! * [`taubin_smooth`] is Taubin's λ|μ low-pass filter (G. Taubin, "A signal processing
 //!   approach to fair surface design", SIGGRAPH 1995), which smooths without the shrinkage
 //!   of plain Laplacian smoothing ([`laplacian_smooth`]).
@@ -128,6 +130,209 @@ pub fn keep_largest_component(mesh: &Mesh) -> Mesh {
     match best {
         None => Mesh::new(),
         Some(c) => compact_subset(mesh, c.iter().map(|&t| mesh.triangles[t as usize])),
+    }
+}
+
+/// How the size of a component is measured.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SizeMeasure {
+    /// Its number of triangles.
+    Triangles,
+    /// Its surface area.
+    Area,
+    /// The magnitude of the volume it encloses (signed volume by the divergence theorem; a
+    /// cavity's inward-facing shell counts by its magnitude too).
+    Volume,
+}
+
+/// Triangle count, area and signed volume of the triangles `tris` of `mesh`, in f64.
+fn measure(mesh: &Mesh, tris: &[u32]) -> (f64, f64) {
+    let p = |i: u32| mesh.positions[i as usize].map(f64::from);
+    let (mut area, mut vol6) = (0.0, 0.0);
+    for &t in tris {
+        let [a, b, c] = mesh.triangles[t as usize].map(p);
+        let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
+        let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
+        let n = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        area += 0.5 * (n[0] * n[0] + n[1] * n[1] + n[2] * n[2]).sqrt();
+        vol6 += a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
+            + a[2] * (b[0] * c[1] - b[1] * c[0]);
+    }
+    (area, vol6 / 6.0)
+}
+
+/// The components of `mesh` whose size by `by` is at least `min`, as one mesh (triangles
+/// and vertices in their original order, indices compacted, normals kept).
+pub fn drop_small_components(mesh: &Mesh, by: SizeMeasure, min: f64) -> Mesh {
+    let mut keep = Vec::new();
+    for c in components(mesh) {
+        let size = match by {
+            SizeMeasure::Triangles => c.len() as f64,
+            SizeMeasure::Area => measure(mesh, &c).0,
+            SizeMeasure::Volume => measure(mesh, &c).1.abs(),
+        };
+        if size >= min {
+            keep.extend(c);
+        }
+    }
+    keep.sort_unstable();
+    compact_subset(mesh, keep.iter().map(|&t| mesh.triangles[t as usize]))
+}
+
+/// The largest body of a mesh of closed, outward-facing shells, with the cavities inside it.
+///
+/// The body's outer shell is the component enclosing the largest (positive) volume; its
+/// cavities are the components facing inwards (negative volume) that lie inside that shell,
+/// such as a skull's inner wall. Other pieces, including separate bodies inside a cavity, are
+/// dropped. When no component encloses a positive volume (an open or inverted mesh), this is
+/// [`keep_largest_component`]. Triangles and vertices keep their original order.
+pub fn keep_largest_body(mesh: &Mesh) -> Mesh {
+    let comps = components(mesh);
+    let measured: Vec<f64> = comps.iter().map(|c| measure(mesh, c).1).collect();
+    let mut outer: Option<usize> = None;
+    for (i, &v) in measured.iter().enumerate() {
+        if v > 0.0 && outer.is_none_or(|o| v > measured[o]) {
+            outer = Some(i);
+        }
+    }
+    let Some(outer) = outer else {
+        return keep_largest_component(mesh);
+    };
+    let index = RayIndex::new(mesh, &comps[outer]);
+    let mut keep = comps[outer].clone();
+    for (i, c) in comps.iter().enumerate() {
+        if measured[i] < 0.0 && index.contains_shell(mesh, c) {
+            keep.extend_from_slice(c);
+        }
+    }
+    keep.sort_unstable();
+    compact_subset(mesh, keep.iter().map(|&t| mesh.triangles[t as usize]))
+}
+
+/// The triangles of a closed shell binned by their projection on the yz plane, to count the
+/// crossings of rays cast along +x.
+struct RayIndex {
+    tris: Vec<[[f64; 3]; 3]>,
+    min: [f64; 2],
+    cell: [f64; 2],
+    n: [usize; 2],
+    /// Compressed rows: cell `k` holds `items[starts[k]..starts[k + 1]]`.
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl RayIndex {
+    fn new(mesh: &Mesh, shell: &[u32]) -> RayIndex {
+        let tris: Vec<[[f64; 3]; 3]> = shell
+            .iter()
+            .map(|&t| mesh.triangles[t as usize].map(|v| mesh.positions[v as usize].map(f64::from)))
+            .collect();
+        let mut min = [f64::INFINITY; 2];
+        let mut max = [f64::NEG_INFINITY; 2];
+        for t in &tris {
+            for p in t {
+                for k in 0..2 {
+                    min[k] = min[k].min(p[k + 1]);
+                    max[k] = max[k].max(p[k + 1]);
+                }
+            }
+        }
+        // About one triangle a cell on average; at most 1024 cells a side.
+        let side = ((tris.len() as f64).sqrt().ceil() as usize).clamp(1, 1024);
+        let n = [side, side];
+        let cell = [0, 1].map(|k| ((max[k] - min[k]) / side as f64).max(f64::MIN_POSITIVE));
+        let range = |t: &[[f64; 3]; 3], k: usize| {
+            let lo = t.iter().map(|p| p[k + 1]).fold(f64::INFINITY, f64::min);
+            let hi = t.iter().map(|p| p[k + 1]).fold(f64::NEG_INFINITY, f64::max);
+            let c = |x: f64| (((x - min[k]) / cell[k]) as usize).min(n[k] - 1);
+            (c(lo), c(hi))
+        };
+        let mut counts = vec![0u32; n[0] * n[1] + 1];
+        for t in &tris {
+            let ((y0, y1), (z0, z1)) = (range(t, 0), range(t, 1));
+            for z in z0..=z1 {
+                for y in y0..=y1 {
+                    counts[z * n[0] + y + 1] += 1;
+                }
+            }
+        }
+        for k in 1..counts.len() {
+            counts[k] += counts[k - 1];
+        }
+        let starts = counts.clone();
+        let mut items = vec![0u32; *counts.last().unwrap_or(&0) as usize];
+        let mut fill = counts;
+        for (i, t) in tris.iter().enumerate() {
+            let ((y0, y1), (z0, z1)) = (range(t, 0), range(t, 1));
+            for z in z0..=z1 {
+                for y in y0..=y1 {
+                    let k = z * n[0] + y;
+                    items[fill[k] as usize] = i as u32;
+                    fill[k] += 1;
+                }
+            }
+        }
+        RayIndex {
+            tris,
+            min,
+            cell,
+            n,
+            starts,
+            items,
+        }
+    }
+
+    /// Whether `q` is inside the shell: an odd number of crossings along +x.
+    fn contains(&self, q: [f64; 3]) -> bool {
+        let c = |k: usize| {
+            let x = (q[k + 1] - self.min[k]) / self.cell[k];
+            (x >= 0.0 && x < self.n[k] as f64 + 1.0).then(|| (x as usize).min(self.n[k] - 1))
+        };
+        let (Some(y), Some(z)) = (c(0), c(1)) else {
+            return false;
+        };
+        let k = z * self.n[0] + y;
+        let mut crossings = 0u32;
+        for &i in &self.items[self.starts[k] as usize..self.starts[k + 1] as usize] {
+            let [a, b, cc] = self.tris[i as usize];
+            // Barycentric coordinates of q's projection in the triangle's (y, z) projection.
+            let e = |p: [f64; 3], r: [f64; 3]| {
+                (p[1] - q[1]) * (r[2] - q[2]) - (p[2] - q[2]) * (r[1] - q[1])
+            };
+            let (w0, w1, w2) = (e(b, cc), e(cc, a), e(a, b));
+            let d = w0 + w1 + w2;
+            if d == 0.0 {
+                continue; // seen edge-on
+            }
+            let inside = if d > 0.0 {
+                w0 > 0.0 && w1 > 0.0 && w2 > 0.0
+            } else {
+                w0 < 0.0 && w1 < 0.0 && w2 < 0.0
+            };
+            if inside && (w0 * a[0] + w1 * b[0] + w2 * cc[0]) / d > q[0] {
+                crossings += 1;
+            }
+        }
+        crossings % 2 == 1
+    }
+
+    /// Whether the shell `tris` of `mesh` lies inside: the majority of three of its triangles'
+    /// centroids (spread over the shell) are inside, which a ray grazing an edge cannot sway.
+    fn contains_shell(&self, mesh: &Mesh, tris: &[u32]) -> bool {
+        let picks = [0, tris.len() / 3, 2 * tris.len() / 3];
+        let votes = picks
+            .iter()
+            .filter(|&&i| {
+                let t = mesh.triangles[tris[i] as usize];
+                let p = t.map(|v| mesh.positions[v as usize].map(f64::from));
+                self.contains([0, 1, 2].map(|k| (p[0][k] + p[1][k] + p[2][k]) / 3.0))
+            })
+            .count();
+        votes >= 2
     }
 }
 
@@ -264,6 +469,80 @@ mod tests {
     use super::*;
     use crate::mesh::test_shapes::{cube_at, sphere, tetrahedron};
     use crate::mesh::validate;
+
+    /// A sphere of radius `r` at `c`, facing inwards when `inward`.
+    fn ball(c: [f32; 3], r: f32, inward: bool) -> Mesh {
+        let mut m = sphere(3, r);
+        for p in &mut m.positions {
+            *p = [p[0] + c[0], p[1] + c[1], p[2] + c[2]];
+        }
+        if inward {
+            for t in &mut m.triangles {
+                t.swap(1, 2);
+            }
+        }
+        m
+    }
+
+    #[test]
+    fn largest_body_keeps_its_cavities() {
+        // A hollow shell (outer radius 2, a cavity of radius 1.5 inside), a small body inside
+        // the cavity, a cavity of another body outside, and a separate small ball.
+        let mut m = ball([0.0; 3], 2.0, false);
+        m.append(&ball([0.0; 3], 1.5, true));
+        m.append(&ball([0.1, 0.0, 0.0], 0.5, false));
+        m.append(&ball([6.0, 0.0, 0.0], 0.5, true));
+        m.append(&ball([9.0, 0.0, 0.0], 1.0, false));
+        let t = sphere(3, 1.0).triangles.len();
+        let body = keep_largest_body(&m);
+        assert_eq!(body.triangles.len(), 2 * t);
+        let r = validate(&body);
+        assert!(r.is_closed_manifold());
+        assert_eq!(r.components.len(), 2);
+        let shell = 4.0 / 3.0 * std::f64::consts::PI * (8.0 - 3.375);
+        assert!(
+            (r.volume - shell).abs() < 0.05 * shell,
+            "{} vs {shell}",
+            r.volume
+        );
+        // The old rule keeps one component only: the shell becomes solid.
+        assert_eq!(keep_largest_component(&m).triangles.len(), t);
+    }
+
+    #[test]
+    fn small_components_dropped_by_each_measure() {
+        let mut m = ball([0.0; 3], 1.0, false);
+        let mut small = sphere(2, 0.2);
+        for p in &mut small.positions {
+            p[0] += 5.0;
+        }
+        m.append(&small);
+        let t = sphere(3, 1.0).triangles.len();
+        let big_area = 4.0 * std::f64::consts::PI;
+        for (by, min) in [
+            (SizeMeasure::Area, 0.5 * big_area),
+            (SizeMeasure::Volume, 1.0),
+            (SizeMeasure::Triangles, t as f64),
+        ] {
+            let kept = drop_small_components(&m, by, min);
+            assert_eq!(kept.triangles.len(), t, "{by:?}");
+            assert!(kept.positions.iter().all(|p| p[0] < 2.0), "{by:?}");
+        }
+        // A piece of exactly the threshold stays.
+        let s = small.triangles.len();
+        assert_eq!(
+            drop_small_components(&m, SizeMeasure::Triangles, s as f64)
+                .triangles
+                .len(),
+            t + s
+        );
+        assert_eq!(
+            drop_small_components(&m, SizeMeasure::Area, 0.0)
+                .triangles
+                .len(),
+            t + s
+        );
+    }
 
     #[test]
     fn components_of_two_cubes() {

@@ -215,14 +215,19 @@ impl fmt::Display for MeshReport {
             self.component_count(),
             if self.component_count() == 1 { "" } else { "s" }
         )?;
-        writeln!(
-            f,
-            "closed manifold: {} (watertight: {}, manifold: {}, oriented: {})",
-            yes_no(self.is_closed_manifold()),
-            yes_no(self.is_watertight()),
-            yes_no(self.is_manifold()),
-            yes_no(self.is_oriented())
-        )?;
+        if self.triangle_count == 0 {
+            // Nothing to judge: an empty mesh is not reported as a closed surface.
+            writeln!(f, "closed manifold: no triangles (an empty mesh)")?;
+        } else {
+            writeln!(
+                f,
+                "closed manifold: {} (watertight: {}, manifold: {}, oriented: {})",
+                yes_no(self.is_closed_manifold()),
+                yes_no(self.is_watertight()),
+                yes_no(self.is_manifold()),
+                yes_no(self.is_oriented())
+            )?;
+        }
         match self.genus() {
             Some(g) => writeln!(
                 f,
@@ -696,6 +701,9 @@ mod tests {
         let text = r.to_string();
         assert!(text.contains("closed manifold: yes"), "{text}");
         assert!(text.contains("genus: 0"), "{text}");
+        let empty = validate(&Mesh::new()).to_string();
+        assert!(!empty.contains("closed manifold: yes"), "{empty}");
+        assert!(empty.contains("no triangles"), "{empty}");
         assert!(text.contains("problems: none"), "{text}");
     }
 

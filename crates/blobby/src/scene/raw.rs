@@ -34,7 +34,7 @@ struct RawScene {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawMesh {
-    resolution: Option<Spanned<i64>>,
+    resolution: Option<Num>,
     cell_size: Option<Num>,
     bounds: Option<Spanned<RawBounds>>,
 }
@@ -464,10 +464,20 @@ impl Cx<'_> {
         let r = m.get_ref();
         let resolution = match &r.resolution {
             Some(v) => {
-                if let Some(msg) = build::resolution_message(*v.get_ref()) {
+                let n = *v.get_ref();
+                if n.fract() != 0.0 || !n.is_finite() {
+                    return Err(self.at(
+                        v.span(),
+                        format!(
+                            "resolution is a number of cells (an integer: cells along the longest axis), found {n}; Blender's metaball resolution is a cell size in scene units: write cell_size = {n} instead"
+                        ),
+                    ));
+                }
+                let n = n.clamp(i64::MIN as f64, i64::MAX as f64) as i64;
+                if let Some(msg) = build::resolution_message(n) {
                     return Err(self.at(v.span(), msg));
                 }
-                Some(*v.get_ref() as u32)
+                Some(n as u32)
             }
             None => None,
         };
