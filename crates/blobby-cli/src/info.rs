@@ -24,16 +24,17 @@ pub fn info_command(a: &InfoArgs) -> Result<()> {
 }
 
 fn volume_info(a: &InfoArgs, out: &mut dyn Write) -> Result<()> {
-    if a.file.is_dir() && a.series.is_none() {
+    let dicom = blobby::io::volume_format::detect(&a.file)
+        .is_ok_and(|f| f == blobby::io::VolumeFormat::Dicom);
+    if dicom && a.series.is_none() {
         // A DICOM directory with several series: list them rather than pick one.
         let series = blobby::io::dicom::list_series(&a.file).map_err(bad)?;
         if series.len() > 1 {
             if a.json {
                 let v: Vec<serde_json::Value> = series
                     .iter()
-                    .enumerate()
-                    .map(|(i, s)| {
-                        serde_json::json!({"index": i + 1, "uid": s.uid, "description": s.description,
+                    .map(|s| {
+                        serde_json::json!({"series_number": s.series_number, "uid": s.uid, "description": s.description,
                             "modality": s.modality, "slices": s.slices, "rows": s.rows, "columns": s.columns})
                     })
                     .collect();
@@ -45,12 +46,12 @@ fn volume_info(a: &InfoArgs, out: &mut dyn Write) -> Result<()> {
             } else {
                 writeln!(
                     out,
-                    "{}: {} DICOM series (choose one with --series N or UID):",
+                    "{}: {} DICOM series (choose one with --series and its Series Number or UID):",
                     a.file.display(),
                     series.len()
                 )?;
-                for (i, s) in series.iter().enumerate() {
-                    writeln!(out, "  {}: {s}", i + 1)?;
+                for s in &series {
+                    writeln!(out, "  - {s}")?;
                 }
             }
             return Ok(());
@@ -81,6 +82,8 @@ fn volume_info(a: &InfoArgs, out: &mut dyn Write) -> Result<()> {
             "axes": vol.axes,
             "rescale": vol.rescale,
             "frame": file.frame.map(|f| f.name()),
+            "series_uid": file.series_uid,
+            "series_number": file.series_number,
             "extent": size,
             "min": h.min,
             "max": h.max,
@@ -94,7 +97,13 @@ fn volume_info(a: &InfoArgs, out: &mut dyn Write) -> Result<()> {
     }
     writeln!(out, "{}: {}", a.file.display(), file.format.name())?;
     if let Some(d) = &file.description {
-        writeln!(out, "series: {d}")?;
+        writeln!(out, "series: {d:?}")?;
+    }
+    if let Some(uid) = &file.series_uid {
+        match file.series_number {
+            Some(n) => writeln!(out, "series number: {n}, series instance UID: {uid}")?,
+            None => writeln!(out, "series number: none, series instance UID: {uid}")?,
+        }
     }
     writeln!(
         out,

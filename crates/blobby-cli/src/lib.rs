@@ -144,7 +144,8 @@ pub struct MeshArgs {
     /// Raw volumes: bytes to skip before the data.
     #[arg(long)]
     pub header_bytes: Option<u64>,
-    /// DICOM directories with several series: the Series Instance UID or 1-based index.
+    /// DICOM folders with several series: the series' Series Number or Series Instance UID
+    /// (as `blobby info` lists them).
     #[arg(long)]
     pub series: Option<String>,
     /// Print the seconds of each stage as one JSON object on stderr: read, filter, extract (wall,
@@ -229,7 +230,8 @@ pub enum EndianArg {
 pub struct InfoArgs {
     /// A mesh (.ply, .stl, .obj, .glb) or a volume (any format `mesh --volume` reads).
     pub file: PathBuf,
-    /// DICOM directories with several series: the Series Instance UID or 1-based index.
+    /// DICOM folders with several series: the series' Series Number or Series Instance UID
+    /// (as `blobby info` lists them).
     #[arg(long)]
     pub series: Option<String>,
     /// Machine-readable output.

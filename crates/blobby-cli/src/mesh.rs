@@ -512,9 +512,10 @@ fn mesh_volume(
             }
         }
     }
-    if a.series.is_some() && !path.is_dir() {
+    let dicom = blobby::io::volume_format::detect(path).is_ok_and(|f| f == VolumeFormat::Dicom);
+    if a.series.is_some() && !dicom {
         return Err(bad(anyhow!(
-            "--series selects a series in a DICOM directory; {} is not a directory",
+            "--series selects a series of DICOM files; {} is not a DICOM folder, DICOMDIR or file",
             path.display()
         )));
     }
@@ -528,6 +529,8 @@ fn mesh_volume(
                 format: VolumeFormat::Raw,
                 description: None,
                 frame: None,
+                series_uid: None,
+                series_number: None,
             })
             .map_err(bad)?,
         None => blobby::io::read_volume(path, &ro).map_err(bad)?,

@@ -498,7 +498,7 @@ fn bad_scans_exit_2_with_the_file_named() {
         text.contains("2 DICOM series") && text.contains("second"),
         "{text}"
     );
-    let r = blobby(&["info", dir.to_str().unwrap(), "--series", "1"]);
+    let r = blobby(&["info", dir.to_str().unwrap(), "--series", "1.2.3.4.1"]);
     assert!(
         String::from_utf8_lossy(&r.stdout).contains("first"),
         "{}",
@@ -512,7 +512,7 @@ fn bad_scans_exit_2_with_the_file_named() {
         "--iso",
         "300",
         "--series",
-        "2",
+        "1.2.3.4.2",
         "-o",
         out.to_str().unwrap(),
     ]);
@@ -557,7 +557,7 @@ fn volume_flags_are_checked_not_ignored() {
     expect_bad_input(
         &d,
         &["mesh", "--volume", n, "--iso", "300", "--series", "2"],
-        &["directory"],
+        &["DICOM folder"],
     );
     expect_bad_input(
         &d,

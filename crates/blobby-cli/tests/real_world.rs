@@ -838,3 +838,72 @@ fn docs_are_true_to_the_files() {
     let text = "[[group]]\nkernel = \"blender\"\nthreshold = 0.6\nelement = [\n  { type = \"ball\",\n    center = [0, 0, 0], radius = 1 },\n]\n";
     blobby::scene::parse(text, "t.toml").expect("a TOML 1.1 multi-line inline table");
 }
+
+#[test]
+fn series_is_chosen_by_its_number_and_info_shows_number_and_uid() {
+    use blobby::io::dicom::{SlicePixels, SliceSpec, write_dicom_slice};
+    let d = tmpdir("rw-series");
+    let dir = d.join("export");
+    // Two series in nested folders, listed (by number) as 2 then 3, written 3 first: the
+    // second in the list is number 3, and `--series 2` must mean number 2.
+    let px: Vec<u16> = (0..64)
+        .map(|i| if (20..44).contains(&i) { 1000 } else { 0 })
+        .collect();
+    for (number, uid, sub) in [
+        (3, "1.2.826.0.1.99.30", "b/se3"),
+        (2, "1.2.826.0.1.99.20", "a/se2"),
+    ] {
+        std::fs::create_dir_all(dir.join(sub)).unwrap();
+        for k in 0..3 {
+            let mut spec = SliceSpec::new(8, 8, SlicePixels::U16(&px));
+            spec.series_uid = uid.into();
+            spec.series_number = number;
+            spec.sop_instance_uid = format!("{uid}.{k}");
+            spec.instance_number = k + 1;
+            spec.image_position = [0.0, 0.0, f64::from(k)];
+            write_dicom_slice(&dir.join(sub).join(format!("im{k}")), &spec).unwrap();
+        }
+    }
+    let r = blobby(&["info", s(&dir)]);
+    let text = String::from_utf8_lossy(&r.stdout);
+    assert!(
+        text.contains("series number 2") && text.contains("1.2.826.0.1.99.20"),
+        "{text}"
+    );
+    for (sel, uid) in [
+        ("2", "1.2.826.0.1.99.20"),
+        ("3", "1.2.826.0.1.99.30"),
+        ("1.2.826.0.1.99.30", "1.2.826.0.1.99.30"),
+    ] {
+        let r = blobby(&["info", s(&dir), "--series", sel, "--json"]);
+        assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+        let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+        assert_eq!(v["series_uid"], uid, "--series {sel}");
+    }
+    let out = d.join("m.ply");
+    let r = blobby(&[
+        "mesh",
+        "--volume",
+        s(&dir),
+        "--series",
+        "2",
+        "--iso",
+        "500",
+        "-o",
+        s(&out),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    // One file stands for its series; a DICOMDIR-less export folder is searched.
+    let r = blobby(&["info", s(&dir.join("b/se3/im1")), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(
+        (v["series_number"].as_i64(), v["dims"][2].as_i64()),
+        (Some(3), Some(3)),
+        "{v}"
+    );
+    expect_bad_input(
+        &d,
+        &["mesh", "--volume", s(&dir), "--series", "7", "--iso", "1"],
+        &["Series Number"],
+    );
+}

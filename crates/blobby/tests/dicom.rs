@@ -163,16 +163,16 @@ fn phantom_round_trips_in_every_transfer_syntax() {
                 write_dicom_series(&tmp.0, &vol, "1.2.826.0.1.99.7", "phantom", ts).unwrap();
             assert_eq!(files.len(), DIMS[2]);
             shuffle_names(&tmp.0, &files);
-            // A non-DICOM file (skipped, counted) and a sub-directory (ignored).
+            // Non-DICOM files (skipped, counted), also in a sub-folder (searched).
             tmp.write("README.txt", b"not dicom");
             std::fs::create_dir(tmp.path("sub")).unwrap();
-            std::fs::copy(tmp.path("z000"), tmp.path("sub/extra.dcm")).unwrap();
+            tmp.write("sub/notes.txt", b"not dicom either");
 
             let series = read_dicom_series(&tmp.0, &DicomOptions::default())
                 .unwrap_or_else(|e| panic!("{ts:?} signed={signed}: {e}"));
             assert_same_volume(&series.volume, &vol);
             assert_eq!(series.slices, DIMS[2]);
-            assert_eq!(series.skipped_files, 1);
+            assert_eq!(series.skipped_files, 2);
             assert_eq!(series.series_uid, "1.2.826.0.1.99.7");
             assert_eq!(series.description, "phantom");
             assert_eq!(series.modality, "CT");
@@ -264,15 +264,28 @@ fn two_series_are_listed_and_selectable() {
     for part in [
         tmp.0.to_str().unwrap(),
         "2 series",
-        "1. 1.2.3.1 \"alpha\" (9 slices",
-        "2. 1.2.3.2 \"beta\" (3 slices",
+        "Series Number or Series Instance UID",
+        "- 1.2.3.1 \"alpha\" (9 slices",
+        "- 1.2.3.2 \"beta\" (3 slices",
+        "series number 1",
     ] {
         assert!(msg.contains(part), "{part:?} not in {msg}");
     }
-
-    let by_index = read_dicom_series(&tmp.0, &DicomOptions::default().with_series("2")).unwrap();
-    assert_eq!(by_index.series_uid, "1.2.3.2");
-    assert_same_volume(&by_index.volume, &b);
+    // Both were written with Series Number 1: the number alone is ambiguous, not a position.
+    let e = read_dicom_series(&tmp.0, &DicomOptions::default().with_series("1")).unwrap_err();
+    assert!(matches!(e, DicomError::AmbiguousSeries { .. }), "{e:?}");
+    assert!(
+        e.to_string().contains("2 series have the Series Number 1"),
+        "{e}"
+    );
+    let e = read_dicom_series(&tmp.0, &DicomOptions::default().with_series("2")).unwrap_err();
+    assert!(
+        matches!(e, DicomError::UnknownSeries { .. }),
+        "a list position is not a number: {e:?}"
+    );
+    let by_uid2 =
+        read_dicom_series(&tmp.0, &DicomOptions::default().with_series("1.2.3.2")).unwrap();
+    assert_same_volume(&by_uid2.volume, &b);
     let by_uid =
         read_dicom_series(&tmp.0, &DicomOptions::default().with_series("1.2.3.1")).unwrap();
     assert_eq!(by_uid.description, "alpha");
@@ -281,7 +294,8 @@ fn two_series_are_listed_and_selectable() {
     let e = read_dicom_series(&tmp.0, &DicomOptions::default().with_series("3")).unwrap_err();
     let msg = e.to_string();
     assert!(
-        msg.contains("no series matches \"3\"") && msg.contains("beta"),
+        msg.contains("no series has the Series Number or Series Instance UID \"3\"")
+            && msg.contains("beta"),
         "{msg}"
     );
 
@@ -641,8 +655,9 @@ fn nested_undefined_length_sequences_are_skipped() {
 }
 
 #[test]
-fn jpeg_transfer_syntax_is_named() {
+fn compressed_syntaxes_are_checked_and_unknown_ones_named() {
     let tmp = TempDir::new("jpeg");
+    // A file that says JPEG Lossless but holds native pixel data.
     for k in 0..2 {
         let mut enc = Enc::new(true, false);
         image_elements(&mut enc, "1.8.2", k as f64);
@@ -653,21 +668,31 @@ fn jpeg_transfer_syntax_is_named() {
         );
     }
     let e = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap_err();
-    assert!(
-        matches!(e, DicomError::UnsupportedTransferSyntax { .. }),
-        "{e:?}"
-    );
+    assert!(matches!(e, DicomError::Decode { .. }), "{e:?}");
     let msg = e.to_string();
     assert!(
         msg.starts_with(tmp.path("j0.dcm").to_str().unwrap()),
         "{msg}"
     );
     assert!(
-        msg.contains(
-            "JPEG Lossless, Non-Hierarchical, First-Order Prediction (1.2.840.10008.1.2.4.70) \
-             is not supported; convert with e.g. `gdcmconv --raw`"
-        ),
+        msg.contains("JPEG Lossless, First-Order Prediction"),
         "{msg}"
+    );
+    assert!(msg.contains("not encapsulated"), "{msg}");
+    // A syntax no decoder here reads: named, with the usual conversion.
+    let mut enc = Enc::new(true, false);
+    image_elements(&mut enc, "1.8.9", 0.0);
+    let p = tmp.write("mpeg.dcm", &part10("1.2.840.10008.1.2.4.100", &enc.out));
+    let e = read_dicom_header(&p).unwrap_err();
+    assert!(
+        matches!(e, DicomError::UnsupportedTransferSyntax { .. }),
+        "{e:?}"
+    );
+    assert!(
+        e.to_string().contains(
+            "MPEG2 Main Profile / Main Level (1.2.840.10008.1.2.4.100) is not supported; convert with e.g. `gdcmconv --raw`"
+        ),
+        "{e}"
     );
     let unknown = tmp.write("u.dcm", &part10("1.2.3.4.5", &[]));
     let msg = read_dicom_header(&unknown).unwrap_err().to_string();
@@ -695,17 +720,10 @@ fn truncated_pixel_data_is_reported() {
         read_dicom_slice(&files[3]).unwrap_err(),
         read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap_err(),
     ] {
-        assert!(matches!(e, DicomError::TruncatedPixelData { .. }), "{e:?}");
         let msg = e.to_string();
         assert!(msg.starts_with(files[3].to_str().unwrap()), "{msg}");
-        let needed = 23 * 19 * 2;
-        assert!(
-            msg.contains(&format!(
-                "pixel data is truncated: {needed} bytes needed, {} present",
-                needed - 100
-            )),
-            "{msg}"
-        );
+        assert!(msg.contains("pixel data is truncated"), "{msg}");
+        assert!(msg.contains(&(23 * 19 * 2).to_string()), "{msg}");
     }
 
     // A complete element that is too short for the image.
@@ -729,11 +747,11 @@ fn a_length_larger_than_the_file_is_an_error() {
         .el_len(0x0008, 0x103E, "LO", b"abcd", Some(0x7FFF_0000));
     let p = tmp.write("implicit.dcm", &part10("1.2.840.10008.1.2", &enc.out));
     let e = read_dicom_header(&p).unwrap_err();
-    assert!(matches!(e, DicomError::Malformed { .. }), "{e:?}");
+    assert!(matches!(e, DicomError::Read { .. }), "{e:?}");
     let msg = e.to_string();
     assert!(msg.starts_with(p.to_str().unwrap()), "{msg}");
     assert!(
-        msg.contains("Series Description (0008,103E) says 2147418112 bytes but only 4 bytes"),
+        msg.contains("2147418112") && msg.contains("(0008,103E)"),
         "{msg}"
     );
     // Explicit VR: a 4-byte OB length, in a directory.
@@ -744,7 +762,7 @@ fn a_length_larger_than_the_file_is_an_error() {
     let e = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap_err();
     let msg = e.to_string();
     assert!(msg.starts_with(p.to_str().unwrap()), "{msg}");
-    assert!(msg.contains("says 4294967280 bytes"), "{msg}");
+    assert!(msg.contains("4294967280"), "{msg}");
     // The pixel data element itself.
     let mut enc = Enc::new(true, false);
     image_elements(&mut enc, "1.8.4", 0.0);
@@ -752,13 +770,15 @@ fn a_length_larger_than_the_file_is_an_error() {
     let p = tmp.write("pixels.dcm", &part10("1.2.840.10008.1.2.1", &enc.out));
     let msg = read_dicom_slice(&p).unwrap_err().to_string();
     assert!(
-        msg.contains("pixels.dcm: pixel data is truncated: 1073741824 bytes needed, 12"),
+        msg.contains("pixels.dcm")
+            && msg.contains("pixel data is truncated")
+            && msg.contains("1073741824"),
         "{msg}"
     );
 }
 
 #[test]
-fn a_directory_without_dicom_files() {
+fn sub_folders_are_searched_and_other_files_skipped() {
     let tmp = TempDir::new("no-dicom");
     tmp.write("notes.txt", b"hello");
     std::fs::create_dir(tmp.path("nested")).unwrap();
@@ -771,20 +791,28 @@ fn a_directory_without_dicom_files() {
         TransferSyntax::ExplicitVrLittleEndian,
     )
     .unwrap();
-    let e = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap_err();
+    // A PACS export nests the series in folders: found from the top.
+    let s = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap();
+    assert_eq!((s.slices, s.skipped_files), (DIMS[2], 1));
+    assert_same_volume(&s.volume, &vol);
+    // A folder without any image.
+    std::fs::create_dir(tmp.path("empty")).unwrap();
+    tmp.write("empty/notes.txt", b"hello");
+    let e = read_dicom_series(&tmp.path("empty"), &DicomOptions::default()).unwrap_err();
     assert!(
         matches!(e, DicomError::NoDicomFiles { skipped: 1, .. }),
         "{e:?}"
     );
     let msg = e.to_string();
-    assert!(msg.starts_with(tmp.0.to_str().unwrap()), "{msg}");
+    assert!(
+        msg.starts_with(tmp.path("empty").to_str().unwrap()),
+        "{msg}"
+    );
     assert!(
         msg.contains("no DICOM image files found (1 other file(s) skipped"),
         "{msg}"
     );
-    assert!(list_series(&tmp.0).is_err());
-    // The nested directory itself reads fine.
-    read_dicom_series(&tmp.path("nested"), &DicomOptions::default()).unwrap();
+    assert!(list_series(&tmp.path("empty")).is_err());
 }
 
 #[test]
@@ -810,14 +838,12 @@ fn a_single_file_or_slice_is_not_a_volume() {
     let px = vec![7u16; 6];
     let p = tmp.path("one.dcm");
     write_dicom_slice(&p, &spec_at(SlicePixels::U16(&px), 2, 3, 0.0, 1)).unwrap();
+    // One file of a series stands for its series, which has one slice here.
     let msg = read_dicom_series(&p, &DicomOptions::default())
         .unwrap_err()
         .to_string();
     assert!(msg.starts_with(p.to_str().unwrap()), "{msg}");
-    assert!(
-        msg.contains("single file") && msg.contains("at least 2 slices"),
-        "{msg}"
-    );
+    assert!(msg.contains("has only 1 slice(s)"), "{msg}");
     let e = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap_err();
     assert!(
         matches!(e, DicomError::TooFewSlices { slices: 1, .. }),
@@ -830,29 +856,36 @@ fn a_single_file_or_slice_is_not_a_volume() {
 }
 
 #[test]
-fn multi_frame_and_color_are_refused() {
+fn multi_frame_without_positions_and_color() {
     let tmp = TempDir::new("multiframe");
     let mut enc = Enc::new(true, false);
     image_elements(&mut enc, "1.8.5", 0.0);
     enc.text(0x0028, 0x0008, "IS", "2");
-    enc.pixels(&[WORDS, WORDS].concat());
+    enc.pixels(&[WORDS, WORDS.map(|w| w / 2)].concat());
     let p = tmp.write("mf.dcm", &part10("1.2.840.10008.1.2.1", &enc.out));
-    let msg = read_dicom_slice(&p).unwrap_err().to_string();
-    assert!(msg.starts_with(p.to_str().unwrap()), "{msg}");
+    // Frames can be read; the first is the slice.
+    let slice = read_dicom_slice(&p).unwrap();
+    assert_eq!(slice.data, VolumeData::U16(WORDS.to_vec()));
+    assert_eq!(read_dicom_header(&p).unwrap().number_of_frames, 2);
+    // As a volume it has no geometry: the frames give no positions.
+    let msg = read_dicom_series(&p, &DicomOptions::default())
+        .unwrap_err()
+        .to_string();
     assert!(
-        msg.contains("multi-frame not supported (2 frames)"),
+        msg.contains("mf.dcm") && msg.contains("Image Position"),
         "{msg}"
     );
-    // The header alone is still readable (for `info`).
-    assert_eq!(read_dicom_header(&p).unwrap().number_of_frames, 2);
 
+    let tmp = TempDir::new("rgb");
     let mut enc = Enc::new(true, false);
-    enc.text(0x0028, 0x0004, "CS", "RGB");
     image_elements(&mut enc, "1.8.6", 0.0);
-    // image_elements writes MONOCHROME2 after RGB; the first occurrence wins, as in a file
-    // with the elements in order.
     enc.pixels(&WORDS);
-    let p = tmp.write("rgb.dcm", &part10("1.2.840.10008.1.2.1", &enc.out));
+    let bytes = part10("1.2.840.10008.1.2.1", &enc.out);
+    // The same length as MONOCHROME2 (even, 4 bytes padded): RGB in its place.
+    let at = bytes.windows(11).position(|w| w == b"MONOCHROME2").unwrap();
+    let mut rgb = bytes.clone();
+    rgb[at..at + 12].copy_from_slice(b"RGB         ");
+    let p = tmp.write("rgb.dcm", &rgb);
     let msg = read_dicom_slice(&p).unwrap_err().to_string();
     assert!(
         msg.contains("photometric interpretation RGB not supported"),
@@ -1015,4 +1048,187 @@ fn stray_files_that_start_like_a_data_set_are_skipped() {
         .unwrap_err()
         .to_string();
     assert!(msg.contains("stray.bin: not a DICOM file"), "{msg}");
+}
+
+/// An enhanced (multi-frame) CT written by dicom-rs, not by blobby's writer: the frames in a
+/// shuffled order, each placed by its Plane Position functional group, the orientation,
+/// spacing and rescale in the shared functional groups.
+#[test]
+fn enhanced_multi_frame_ct_is_a_volume() {
+    use dicom_core::{DataElement, PrimitiveValue, VR, dicom_value};
+    use dicom_dictionary_std::tags;
+    use dicom_object::{FileMetaTableBuilder, InMemDicomObject};
+
+    let tmp = TempDir::new("enhanced");
+    let vol = phantom(true);
+    let [nx, ny, nz] = vol.dims;
+    let VolumeData::I16(samples) = &vol.data else {
+        unreachable!()
+    };
+    let o = vol.axes;
+    let unit = |v: [f64; 3]| {
+        let n = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        v.map(|x| x / n)
+    };
+    let (row, col) = (unit(o[0]), unit(o[1]));
+    let spacing = vol.spacing();
+    let ds = |s: String| PrimitiveValue::from(s);
+    let item = |elements: Vec<DataElement<InMemDicomObject>>| {
+        InMemDicomObject::from_element_iter(elements)
+    };
+    let seq = |t, items: Vec<InMemDicomObject>| {
+        DataElement::new(t, VR::SQ, dicom_core::value::DataSetSequence::from(items))
+    };
+    // Frames stored shuffled (3, 7, 2, 6, ...): the position tells where each goes.
+    let order: Vec<usize> = (0..nz).map(|k| (k * 4 + 3) % nz).collect();
+    let mut sorted = order.clone();
+    sorted.sort_unstable();
+    assert_eq!(sorted, (0..nz).collect::<Vec<_>>(), "a permutation");
+    let mut per_frame = Vec::new();
+    let mut pixels: Vec<i16> = Vec::new();
+    for &k in &order {
+        let p = vol.index_to_world([0.0, 0.0, k as f64]);
+        per_frame.push(item(vec![seq(
+            tags::PLANE_POSITION_SEQUENCE,
+            vec![item(vec![DataElement::new(
+                tags::IMAGE_POSITION_PATIENT,
+                VR::DS,
+                ds(format!("{}\\{}\\{}", p[0], p[1], p[2])),
+            )])],
+        )]));
+        pixels.extend_from_slice(&samples[k * nx * ny..(k + 1) * nx * ny]);
+    }
+    let shared = item(vec![
+        seq(
+            tags::PLANE_ORIENTATION_SEQUENCE,
+            vec![item(vec![DataElement::new(
+                tags::IMAGE_ORIENTATION_PATIENT,
+                VR::DS,
+                ds(format!(
+                    "{}\\{}\\{}\\{}\\{}\\{}",
+                    row[0], row[1], row[2], col[0], col[1], col[2]
+                )),
+            )])],
+        ),
+        seq(
+            tags::PIXEL_MEASURES_SEQUENCE,
+            vec![item(vec![
+                DataElement::new(
+                    tags::PIXEL_SPACING,
+                    VR::DS,
+                    ds(format!("{}\\{}", spacing[1], spacing[0])),
+                ),
+                DataElement::new(tags::SLICE_THICKNESS, VR::DS, ds(format!("{}", spacing[2]))),
+            ])],
+        ),
+        seq(
+            tags::PIXEL_VALUE_TRANSFORMATION_SEQUENCE,
+            vec![item(vec![
+                DataElement::new(
+                    tags::RESCALE_INTERCEPT,
+                    VR::DS,
+                    ds(vol.rescale[1].to_string()),
+                ),
+                DataElement::new(tags::RESCALE_SLOPE, VR::DS, ds(vol.rescale[0].to_string())),
+            ])],
+        ),
+    ]);
+    let obj = InMemDicomObject::from_element_iter([
+        DataElement::new(
+            tags::SOP_CLASS_UID,
+            VR::UI,
+            ds("1.2.840.10008.5.1.4.1.1.2.1".into()),
+        ),
+        DataElement::new(
+            tags::SOP_INSTANCE_UID,
+            VR::UI,
+            ds("1.2.826.0.1.99.20.1".into()),
+        ),
+        DataElement::new(tags::MODALITY, VR::CS, ds("CT".into())),
+        DataElement::new(
+            tags::SERIES_INSTANCE_UID,
+            VR::UI,
+            ds("1.2.826.0.1.99.20".into()),
+        ),
+        DataElement::new(tags::SERIES_NUMBER, VR::IS, ds("7".into())),
+        DataElement::new(tags::SAMPLES_PER_PIXEL, VR::US, dicom_value!(U16, [1])),
+        DataElement::new(
+            tags::PHOTOMETRIC_INTERPRETATION,
+            VR::CS,
+            ds("MONOCHROME2".into()),
+        ),
+        DataElement::new(tags::NUMBER_OF_FRAMES, VR::IS, ds(nz.to_string())),
+        DataElement::new(tags::ROWS, VR::US, dicom_value!(U16, [ny as u16])),
+        DataElement::new(tags::COLUMNS, VR::US, dicom_value!(U16, [nx as u16])),
+        DataElement::new(tags::BITS_ALLOCATED, VR::US, dicom_value!(U16, [16])),
+        DataElement::new(tags::BITS_STORED, VR::US, dicom_value!(U16, [16])),
+        DataElement::new(tags::HIGH_BIT, VR::US, dicom_value!(U16, [15])),
+        DataElement::new(tags::PIXEL_REPRESENTATION, VR::US, dicom_value!(U16, [1])),
+        seq(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE, vec![shared]),
+        seq(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE, per_frame),
+        DataElement::new(
+            tags::PIXEL_DATA,
+            VR::OW,
+            PrimitiveValue::U16(pixels.iter().map(|&v| v as u16).collect()),
+        ),
+    ]);
+    let file = obj
+        .with_meta(FileMetaTableBuilder::new().transfer_syntax("1.2.840.10008.1.2.1"))
+        .unwrap();
+    let p = tmp.path("enhanced.dcm");
+    file.write_to_file(&p).unwrap();
+    // One file is the whole volume, by its path or its folder.
+    for path in [p.clone(), tmp.0.clone()] {
+        let s = read_dicom_series(&path, &DicomOptions::default()).unwrap();
+        assert_eq!(s.slices, nz);
+        assert_eq!(s.series_number, Some(7));
+        assert_same_volume(&s.volume, &vol);
+        for k in [0.0, (nz - 1) as f64] {
+            let (a, b) = (
+                s.volume.index_to_world([1.0, 2.0, k]),
+                vol.index_to_world([1.0, 2.0, k]),
+            );
+            for c in 0..3 {
+                assert!((a[c] - b[c]).abs() < 1e-6, "{a:?} vs {b:?}");
+            }
+        }
+    }
+    assert_eq!(read_dicom_header(&p).unwrap().number_of_frames, nz as u32);
+}
+
+#[test]
+fn monochrome1_is_inverted_to_monochrome2() {
+    let tmp = TempDir::new("mono1");
+    let px: Vec<u16> = (0..6).map(|x| x * 700).collect();
+    let mut files = Vec::new();
+    for k in 0..2 {
+        let p = tmp.path(&format!("m{k}.dcm"));
+        let mut spec = spec_at(SlicePixels::U16(&px), 2, 3, k as f64, k);
+        spec.bits_stored = 12;
+        write_dicom_slice(&p, &spec).unwrap();
+        files.push(p);
+    }
+    let plain = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap();
+    assert!(!plain.inverted_monochrome1);
+    for p in &files {
+        let mut b = std::fs::read(p).unwrap();
+        let at = b.windows(11).position(|w| w == b"MONOCHROME2").unwrap();
+        b[at + 10] = b'1';
+        std::fs::write(p, b).unwrap();
+    }
+    let inv = read_dicom_series(&tmp.0, &DicomOptions::default()).unwrap();
+    assert!(inv.inverted_monochrome1);
+    assert_eq!(inv.photometric, "MONOCHROME2");
+    for k in 0..2 {
+        for j in 0..2 {
+            for i in 0..3 {
+                let (a, b) = (plain.volume.get(i, j, k), inv.volume.get(i, j, k));
+                // 12 bits stored: high becomes low, so the same level means the same tissue.
+                assert_eq!(
+                    b,
+                    (4095.0 - (a - plain.volume.rescale[1])) + inv.volume.rescale[1]
+                );
+            }
+        }
+    }
 }

@@ -69,6 +69,10 @@ pub struct VolumeFile {
     /// LPS; NIfTI with an sform or qform is RAS; NRRD is what its `space` says. Other
     /// formats (and NIfTI without either transform) say nothing.
     pub frame: Option<Frame>,
+    /// DICOM: the Series Instance UID of the series read.
+    pub series_uid: Option<String>,
+    /// DICOM: its Series Number, when the files give one.
+    pub series_number: Option<i64>,
 }
 
 /// Errors reading a volume.
@@ -125,6 +129,9 @@ pub fn detect(path: &Path) -> Result<VolumeFormat, VolumeIoError> {
         .file_name()
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
+    if name == "dicomdir" || name.ends_with(".dcm") || name.ends_with(".dicom") {
+        return Ok(VolumeFormat::Dicom);
+    }
     let by_ext = [
         (".nrrd", VolumeFormat::Nrrd),
         (".nhdr", VolumeFormat::Nrrd),
@@ -160,7 +167,9 @@ pub fn detect(path: &Path) -> Result<VolumeFormat, VolumeIoError> {
             source,
         })?;
     let h = &head[..n];
-    let f = if h.starts_with(b"NRRD") {
+    let f = if n >= 132 && &h[128..132] == b"DICM" {
+        VolumeFormat::Dicom
+    } else if h.starts_with(b"NRRD") {
         VolumeFormat::Nrrd
     } else if h.starts_with(b"\x93NUMPY") {
         VolumeFormat::Npy
@@ -188,6 +197,7 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
     let format = detect(path)?;
     let mut description = None;
     let mut frame = None;
+    let (mut series_uid, mut series_number) = (None, None);
     let volume = match format {
         VolumeFormat::Nrrd => {
             let v = read_nrrd(path)?;
@@ -218,6 +228,8 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
             let s = read_dicom_series(path, &opts.dicom)?;
             description = Some(s.description.clone());
             frame = Some(Frame::Lps);
+            series_uid = Some(s.series_uid.clone());
+            series_number = s.series_number;
             s.volume
         }
     };
@@ -226,5 +238,7 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
         format,
         description,
         frame,
+        series_uid,
+        series_number,
     })
 }

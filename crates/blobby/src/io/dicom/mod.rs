@@ -1,37 +1,46 @@
-//! DICOM (Part 10) image series: a focused reader for uncompressed single-frame slices, the
-//! assembly of a directory of slices into a 3D [`Volume`], and a minimal writer.
+//! DICOM (Part 10) images and series: files are parsed by dicom-rs (`dicom-object`) and
+//! compressed pixel data decoded by `dicom-pixeldata`; blobby keeps its own series grouping,
+//! slice ordering and checks on top (gaps, tilt, consistency), and a minimal writer.
 //!
 //! Supported:
 //!
 //! * Part 10 files (128-byte preamble + `DICM` + file meta group), and bare data sets without
 //!   a preamble that start with a group 0x0008 element (implicit or explicit VR LE).
-//! * The native transfer syntaxes: Implicit VR Little Endian, Explicit VR Little Endian,
-//!   Deflated Explicit VR Little Endian and Explicit VR Big Endian. Compressed ones (JPEG,
-//!   JPEG-LS, JPEG 2000, RLE, ...) fail with [`DicomError::UnsupportedTransferSyntax`],
-//!   which names the syntax and suggests a conversion.
-//! * Single-frame grayscale images (`MONOCHROME1`/`MONOCHROME2`, one sample per pixel) with
-//!   8, 16 or 32 bits allocated, signed or unsigned. Samples are masked to Bits Stored (at
-//!   High Bit) and sign-extended; the volume keeps the stored type (`int16`/`uint16` for
-//!   16-bit data, no `f32` copy) and Rescale Slope/Intercept become [`Volume::rescale`].
-//!   MONOCHROME1 values are kept as stored (not inverted).
-//! * Sequences of defined and undefined length (nested, with delimiters) are skipped, as are
-//!   private elements; parsing stops at Pixel Data.
+//! * Transfer syntaxes ([`TransferSyntax`]): the four native ones; with the default feature
+//!   `dicom-codecs`, JPEG baseline and lossless (8 and 16 bits; 12-bit JPEG Extended is beyond
+//!   the pure-Rust JPEG decoder and fails with a clear error), JPEG 2000 and RLE; JPEG-LS with
+//!   the feature `jpeg-ls` (CharLS, needs CMake). Others fail with
+//!   [`DicomError::UnsupportedTransferSyntax`], which names the syntax and the way out.
+//!   A decoder's own failure on malformed data (some panic) is an error, not a crash.
+//! * Grayscale images (`MONOCHROME1`/`MONOCHROME2`, one sample per pixel) with 8, 16 or 32
+//!   bits allocated, signed or unsigned, single- or multi-frame. Samples are masked to Bits
+//!   Stored (at High Bit) and sign-extended; the volume keeps the stored type (`int16`/
+//!   `uint16` for 16-bit data, no `f32` copy) and Rescale Slope/Intercept become
+//!   [`Volume::rescale`]. A MONOCHROME1 series is inverted within Bits Stored so that high
+//!   values are bright, as in MONOCHROME2, and the same level means the same tissue.
+//! * Multi-frame images: enhanced CT/MR (the Per-frame and Shared Functional Groups: plane
+//!   position, orientation, pixel measures, pixel value transformation) and multi-frame
+//!   images placed by Image Position and the Grid Frame Offset Vector (RT Dose) or the slice
+//!   spacing. Each frame becomes a slice of the series.
+//! * Elements stored with VR `UN` (unknown) hold their standard values as text.
 //!
-//! Every length field is checked against the bytes that remain before it is used, so a bad
-//! or hostile file fails with an error that names it, without a large allocation.
+//! Before any volume memory is allocated, every file's size is checked against the pixel data
+//! its header declares (all of it for native syntaxes, a bounded ratio for compressed ones),
+//! and an RLE frame's header is checked before its decoder trusts it.
 //!
-//! Series ([`read_dicom_series`]): every file of a directory is probed (non-DICOM files and
-//! DICOM files without pixel data are skipped and counted; sub-directories are not
-//! searched), slices are grouped by Series Instance UID and sorted along the slice normal
-//! (row cosine x column cosine). The world frame is the patient frame as stored (LPS, mm):
-//! `origin` is the first slice's Image Position, `axes[0]` the row cosine times the column
-//! spacing, `axes[1]` the column cosine times the row spacing, and `axes[2]` the step between
-//! slice positions (the normal times the slice spacing, or a sheared step for a gantry
-//! tilt). Slice positions must be evenly spaced: a gap of a whole number of spacings is
-//! reported as missing slices.
+//! Series ([`read_dicom_series`]): the path is a folder (searched with its sub-folders, as a
+//! PACS export nests patient, study and series), a DICOMDIR (its folder is searched), or one
+//! file (a multi-frame file is its own series; a single-frame file stands for its series in
+//! its folder). Non-DICOM files and DICOM files without an image are skipped and counted.
+//! Slices are grouped by Series Instance UID (one is chosen by its Series Number or UID) and
+//! sorted along the slice normal (row cosine x column cosine). The world frame is the patient
+//! frame as stored (LPS, mm): `origin` is the first slice's Image Position, `axes[0]` the
+//! row cosine times the column spacing, `axes[1]` the column cosine times the row spacing,
+//! and `axes[2]` the step between slice positions (the normal times the slice spacing, or a
+//! sheared step for a gantry tilt). Slice positions must be evenly spaced: a gap of a whole
+//! number of spacings is reported as missing slices.
 //!
-//! Not supported: multi-frame images (enhanced CT/MR), color, compressed transfer syntaxes,
-//! overlays, palette and VOI LUTs.
+//! Not supported: color, overlays, palette and VOI LUTs, JPEG XL and HTJ2K, video syntaxes.
 //!
 //! ```
 //! use blobby::io::dicom::{DicomOptions, TransferSyntax, read_dicom_series, write_dicom_series};
@@ -51,30 +60,30 @@
 //! std::fs::remove_dir_all(&dir).unwrap();
 //! ```
 
+mod object;
 mod parse;
 mod write;
 
 use std::fmt;
-use std::fs::File;
-use std::io::{self, Read};
+use std::io;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 use thiserror::Error;
 
 use crate::volume::{Volume, VolumeData, VolumeError};
-use parse::{FromWord, ParseError, PixelLayout, Syntax, tag_label};
+use object::Probe;
+use parse::{FromWord, Syntax, tag_label};
 
 pub use write::{
     CT_IMAGE_STORAGE, SlicePixels, SliceSpec, dicom_slice_bytes, write_dicom_series,
     write_dicom_slice,
 };
 
-/// Bytes read first when probing a file: enough for the header of almost every slice. When
-/// the header goes on past it, the whole file is read.
-const PROBE_BYTES: u64 = 64 * 1024;
-
-/// The transfer syntaxes this module reads and writes.
+/// The transfer syntaxes this module reads: the four native ones (which it also writes) and,
+/// with the default feature `dicom-codecs`, the compressed ones dicom-rs decodes in Rust
+/// (JPEG baseline, extended and lossless, JPEG 2000, RLE); JPEG-LS with the feature
+/// `jpeg-ls` (CharLS, built with CMake).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum TransferSyntax {
@@ -87,15 +96,46 @@ pub enum TransferSyntax {
     DeflatedExplicitVrLittleEndian,
     /// Explicit VR Big Endian, `1.2.840.10008.1.2.2` (retired, still found in old archives).
     ExplicitVrBigEndian,
+    /// JPEG Baseline (Process 1), `1.2.840.10008.1.2.4.50`: lossy, 8 bits.
+    JpegBaseline,
+    /// JPEG Extended (Process 2 & 4), `1.2.840.10008.1.2.4.51`: lossy, 12 bits.
+    JpegExtended,
+    /// JPEG Lossless, Non-Hierarchical (Process 14), `1.2.840.10008.1.2.4.57`.
+    JpegLossless,
+    /// JPEG Lossless, First-Order Prediction (Process 14, SV1), `1.2.840.10008.1.2.4.70`.
+    JpegLosslessSv1,
+    /// JPEG-LS Lossless, `1.2.840.10008.1.2.4.80`.
+    JpegLsLossless,
+    /// JPEG-LS Near-Lossless, `1.2.840.10008.1.2.4.81`.
+    JpegLsNearLossless,
+    /// JPEG 2000 Lossless Only, `1.2.840.10008.1.2.4.90`.
+    Jpeg2000Lossless,
+    /// JPEG 2000, `1.2.840.10008.1.2.4.91`.
+    Jpeg2000,
+    /// RLE Lossless, `1.2.840.10008.1.2.5`.
+    RleLossless,
 }
 
 impl TransferSyntax {
-    /// Every supported syntax.
+    /// The native (uncompressed) syntaxes, which [`write_dicom_series`] writes.
     pub const ALL: [TransferSyntax; 4] = [
         TransferSyntax::ImplicitVrLittleEndian,
         TransferSyntax::ExplicitVrLittleEndian,
         TransferSyntax::DeflatedExplicitVrLittleEndian,
         TransferSyntax::ExplicitVrBigEndian,
+    ];
+
+    /// The compressed syntaxes the reader knows (decoded when built with their codec).
+    pub const COMPRESSED: [TransferSyntax; 9] = [
+        TransferSyntax::JpegBaseline,
+        TransferSyntax::JpegExtended,
+        TransferSyntax::JpegLossless,
+        TransferSyntax::JpegLosslessSv1,
+        TransferSyntax::JpegLsLossless,
+        TransferSyntax::JpegLsNearLossless,
+        TransferSyntax::Jpeg2000Lossless,
+        TransferSyntax::Jpeg2000,
+        TransferSyntax::RleLossless,
     ];
 
     /// The UID.
@@ -105,6 +145,15 @@ impl TransferSyntax {
             TransferSyntax::ExplicitVrLittleEndian => "1.2.840.10008.1.2.1",
             TransferSyntax::DeflatedExplicitVrLittleEndian => "1.2.840.10008.1.2.1.99",
             TransferSyntax::ExplicitVrBigEndian => "1.2.840.10008.1.2.2",
+            TransferSyntax::JpegBaseline => "1.2.840.10008.1.2.4.50",
+            TransferSyntax::JpegExtended => "1.2.840.10008.1.2.4.51",
+            TransferSyntax::JpegLossless => "1.2.840.10008.1.2.4.57",
+            TransferSyntax::JpegLosslessSv1 => "1.2.840.10008.1.2.4.70",
+            TransferSyntax::JpegLsLossless => "1.2.840.10008.1.2.4.80",
+            TransferSyntax::JpegLsNearLossless => "1.2.840.10008.1.2.4.81",
+            TransferSyntax::Jpeg2000Lossless => "1.2.840.10008.1.2.4.90",
+            TransferSyntax::Jpeg2000 => "1.2.840.10008.1.2.4.91",
+            TransferSyntax::RleLossless => "1.2.840.10008.1.2.5",
         }
     }
 
@@ -115,16 +164,45 @@ impl TransferSyntax {
             TransferSyntax::ExplicitVrLittleEndian => "Explicit VR Little Endian",
             TransferSyntax::DeflatedExplicitVrLittleEndian => "Deflated Explicit VR Little Endian",
             TransferSyntax::ExplicitVrBigEndian => "Explicit VR Big Endian",
+            TransferSyntax::JpegBaseline => "JPEG Baseline (Process 1)",
+            TransferSyntax::JpegExtended => "JPEG Extended (Process 2 & 4)",
+            TransferSyntax::JpegLossless => "JPEG Lossless, Non-Hierarchical (Process 14)",
+            TransferSyntax::JpegLosslessSv1 => "JPEG Lossless, First-Order Prediction",
+            TransferSyntax::JpegLsLossless => "JPEG-LS Lossless",
+            TransferSyntax::JpegLsNearLossless => "JPEG-LS Near-Lossless",
+            TransferSyntax::Jpeg2000Lossless => "JPEG 2000 Lossless Only",
+            TransferSyntax::Jpeg2000 => "JPEG 2000",
+            TransferSyntax::RleLossless => "RLE Lossless",
         }
     }
 
-    /// The syntax of a UID (padding trimmed), if it is one of the supported four.
+    /// The syntax of a UID (padding trimmed), if this reader knows it.
     pub fn from_uid(uid: &str) -> Option<Self> {
         let uid = uid.trim_matches(|c: char| c == ' ' || c == '\0');
-        TransferSyntax::ALL.into_iter().find(|t| t.uid() == uid)
+        TransferSyntax::ALL
+            .into_iter()
+            .chain(TransferSyntax::COMPRESSED)
+            .find(|t| t.uid() == uid)
     }
 
-    /// Byte order and VR encoding of the data set.
+    /// Whether the pixel data is compressed (encapsulated).
+    pub fn is_compressed(self) -> bool {
+        TransferSyntax::COMPRESSED.contains(&self)
+    }
+
+    /// Whether this build decodes the syntax (the native ones always; compressed ones with
+    /// their codec's feature).
+    pub fn is_decoded(self) -> bool {
+        match self {
+            TransferSyntax::JpegLsLossless | TransferSyntax::JpegLsNearLossless => {
+                cfg!(feature = "jpeg-ls")
+            }
+            t if t.is_compressed() => cfg!(feature = "dicom-codecs"),
+            _ => true,
+        }
+    }
+
+    /// Byte order and VR encoding of the data set (the writer's).
     fn syntax(self) -> Syntax {
         match self {
             TransferSyntax::ImplicitVrLittleEndian => parse::IMPLICIT_LE,
@@ -148,13 +226,22 @@ fn fmt_syntax(uid: &str, name: Option<&str>) -> String {
     }
 }
 
+/// What a build would need for a syntax it knows but does not decode.
+fn codec_hint(uid: &str) -> &'static str {
+    match TransferSyntax::from_uid(uid) {
+        Some(TransferSyntax::JpegLsLossless | TransferSyntax::JpegLsNearLossless) => {
+            " by this build (JPEG-LS needs blobby built with `--features jpeg-ls`, which requires CMake)"
+        }
+        Some(t) if t.is_compressed() => {
+            " by this build (it was built without the default feature `dicom-codecs`)"
+        }
+        _ => "",
+    }
+}
+
 /// Formats a list of series for messages, one per line, numbered from 1.
 fn fmt_series_list(series: &[SeriesSummary]) -> String {
-    series
-        .iter()
-        .enumerate()
-        .map(|(i, s)| format!("\n  {}. {s}", i + 1))
-        .collect()
+    series.iter().map(|s| format!("\n  - {s}")).collect()
 }
 
 /// Formats a millimetre value compactly (up to 4 decimals).
@@ -191,31 +278,28 @@ pub enum DicomError {
         /// The file.
         path: PathBuf,
     },
-    /// Broken file structure.
-    #[error("{}: malformed DICOM at byte {offset}{}: {message}",
-        path.display(), if *inflated { " of the inflated data set" } else { "" })]
-    Malformed {
+    /// The file does not parse as DICOM (dicom-rs's message).
+    #[error("{}: cannot read the DICOM file: {message}", path.display())]
+    Read {
         /// The file.
         path: PathBuf,
-        /// Byte offset of the problem.
-        offset: usize,
-        /// Whether `offset` is in the inflated data set (deflated transfer syntax).
-        inflated: bool,
         /// What is wrong.
         message: String,
     },
-    /// The deflated data set cannot be inflated.
-    #[error("{}: cannot inflate the deflated data set: {message}", path.display())]
-    Inflate {
+    /// Compressed pixel data that does not decode.
+    #[error("{}: cannot decode the {} pixel data: {message}", path.display(), syntax.name())]
+    Decode {
         /// The file.
         path: PathBuf,
+        /// Its transfer syntax.
+        syntax: TransferSyntax,
         /// The decoder's message.
         message: String,
     },
-    /// A compressed (or otherwise unsupported) transfer syntax.
+    /// A transfer syntax this build does not decode.
     #[error(
-        "{}: {} is not supported; convert with e.g. `gdcmconv --raw`",
-        path.display(), fmt_syntax(uid, *name)
+        "{}: {} is not supported{}; convert with e.g. `gdcmconv --raw`",
+        path.display(), fmt_syntax(uid, *name), codec_hint(uid)
     )]
     UnsupportedTransferSyntax {
         /// The file.
@@ -261,20 +345,9 @@ pub enum DicomError {
         /// Bytes present.
         found: u64,
     },
-    /// A single file was given where a series directory is needed.
-    #[error(
-        "{} is a single file: a 3D volume needs a series of at least 2 slices; pass the \
-         directory that holds the series",
-        path.display()
-    )]
-    SingleFile {
-        /// The file.
-        path: PathBuf,
-    },
     /// The directory holds no DICOM image.
     #[error(
-        "{}: no DICOM image files found ({skipped} other file(s) skipped; sub-directories are \
-         not searched)",
+        "{}: no DICOM image files found ({skipped} other file(s) skipped, sub-folders included)",
         dir.display()
     )]
     NoDicomFiles {
@@ -285,7 +358,7 @@ pub enum DicomError {
     },
     /// Several series and no selection.
     #[error(
-        "{}: holds {} series; choose one by Series Instance UID or 1-based index:{}",
+        "{}: holds {} series; choose one by its Series Number or Series Instance UID:{}",
         dir.display(), series.len(), fmt_series_list(series)
     )]
     MultipleSeries {
@@ -296,8 +369,7 @@ pub enum DicomError {
     },
     /// The selected series does not exist.
     #[error(
-        "{}: no series matches {selection:?} (give a Series Instance UID or an index from 1 \
-         to {}):{}",
+        "{}: no series has the Series Number or Series Instance UID {selection:?}; the {} series:{}",
         dir.display(), series.len(), fmt_series_list(series)
     )]
     UnknownSeries {
@@ -306,6 +378,19 @@ pub enum DicomError {
         /// The selection given.
         selection: String,
         /// The series found.
+        series: Vec<SeriesSummary>,
+    },
+    /// Several series have the selected Series Number.
+    #[error(
+        "{}: {} series have the Series Number {selection}; choose one by its Series Instance UID:{}",
+        dir.display(), series.len(), fmt_series_list(series)
+    )]
+    AmbiguousSeries {
+        /// The directory.
+        dir: PathBuf,
+        /// The selection given.
+        selection: String,
+        /// The series with that number.
         series: Vec<SeriesSummary>,
     },
     /// The series has fewer than 2 slices.
@@ -428,42 +513,6 @@ pub enum DicomError {
 }
 
 impl DicomError {
-    /// Attaches a path to a parse error.
-    fn parse(path: &Path, e: ParseError) -> Self {
-        let path = path.to_path_buf();
-        match e {
-            ParseError::NotDicom(reason) => DicomError::NotDicom { path, reason },
-            ParseError::Malformed {
-                offset,
-                inflated,
-                message,
-            } => DicomError::Malformed {
-                path,
-                offset,
-                inflated,
-                message,
-            },
-            ParseError::UnsupportedSyntax(uid) => DicomError::UnsupportedTransferSyntax {
-                path,
-                name: parse::transfer_syntax_name(&uid),
-                uid,
-            },
-            ParseError::Inflate(message) => DicomError::Inflate { path, message },
-            ParseError::PixelTruncated {
-                declared,
-                available,
-            } => DicomError::TruncatedPixelData {
-                path,
-                needed: declared,
-                found: available,
-            },
-            ParseError::InvalidValue { tag, message } => {
-                DicomError::InvalidValue { path, tag, message }
-            }
-            ParseError::MissingTag(tag) => DicomError::MissingTag { path, tag },
-        }
-    }
-
     fn io(path: &Path, source: io::Error) -> Self {
         DicomError::Io {
             path: path.to_path_buf(),
@@ -514,6 +563,9 @@ pub struct DicomHeader {
     pub photometric: String,
     /// Number of Frames (0028,0008); 1 when absent.
     pub number_of_frames: u32,
+    /// Which frame of its file this header describes (0 for single-frame files; in a series
+    /// read from a multi-frame file each frame gets its own header with its own position).
+    pub frame: u32,
     /// Bits Allocated (0028,0100).
     pub bits_allocated: u16,
     /// Bits Stored (0028,0101); Bits Allocated when absent.
@@ -556,12 +608,6 @@ impl DicomHeader {
             tag: t,
             message,
         };
-        if self.number_of_frames > 1 {
-            return Err(unsupported(format!(
-                "multi-frame not supported ({} frames); only single-frame slices can be read",
-                self.number_of_frames
-            )));
-        }
         if self.samples_per_pixel != 1 {
             return Err(unsupported(format!(
                 "{} samples per pixel (color) not supported; only grayscale (1 sample)",
@@ -646,8 +692,8 @@ pub struct DicomSlice {
 /// Options of [`read_dicom_series`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct DicomOptions {
-    /// The series to read when the directory holds several: a Series Instance UID, or a
-    /// 1-based index into [`list_series`]'s order.
+    /// The series to read when the files hold several: its Series Instance UID, or its
+    /// Series Number (an error when several series share it).
     pub series: Option<String>,
     /// Relative tolerance on slice gaps (default 0.01: gaps must agree within 1 % of the
     /// slice spacing, or 1e-4 mm, whichever is larger).
@@ -664,7 +710,7 @@ impl Default for DicomOptions {
 }
 
 impl DicomOptions {
-    /// Selects a series by UID or 1-based index.
+    /// Selects a series by Series Instance UID or Series Number.
     pub fn with_series(mut self, series: impl Into<String>) -> Self {
         self.series = Some(series.into());
         self
@@ -734,8 +780,14 @@ pub struct DicomSeries {
     pub modality: String,
     /// Study Instance UID.
     pub study_uid: String,
-    /// Photometric Interpretation (`MONOCHROME1` means high values display dark).
+    /// Photometric Interpretation of the volume: `MONOCHROME2` (high values bright), also for
+    /// a MONOCHROME1 series, whose samples are inverted ([`DicomSeries::inverted_monochrome1`]).
     pub photometric: String,
+    /// Whether the series was MONOCHROME1 and its samples were inverted within Bits Stored
+    /// (`v -> min + max - v` of the stored range) before the rescale.
+    pub inverted_monochrome1: bool,
+    /// Series Number.
+    pub series_number: Option<i64>,
     /// Number of slices (`volume.dims[2]`).
     pub slices: usize,
     /// Files in the directory that were skipped: not DICOM, or DICOM without pixel data.
@@ -744,83 +796,10 @@ pub struct DicomSeries {
     pub files: Vec<PathBuf>,
 }
 
-/// What probing a file found.
-enum Probe {
-    /// Not DICOM (skipped in directories).
-    NotDicom(&'static str),
-    /// DICOM without pixel data (skipped in directories).
-    NotImage,
-    /// An image.
-    Image(Box<DicomHeader>),
-}
-
-/// Parses a buffer (the whole file, or a prefix of a file of `total` bytes) down to Pixel
-/// Data, checking the pixel length against `total`.
-///
-/// On the final pass (`whole`: the buffer is the whole file), a file without preamble or
-/// meta group whose structure does not parse is taken as not DICOM: it was recognised only
-/// by its first two bytes.
-fn probe_bytes(buf: &[u8], total: u64, whole: bool) -> Result<Probe, ParseError> {
-    let prep = match parse::prepare(buf) {
-        Ok(p) => p,
-        Err(ParseError::NotDicom(reason)) => return Ok(Probe::NotDicom(reason)),
-        Err(e) => return Err(e),
-    };
-    let syn = prep.syntax.syntax();
-    let walked = match &prep.inflated {
-        Some(v) => parse::walk(v, 0, syn, v.len() as u64, true),
-        None => parse::walk(buf, prep.start, syn, total, false),
-    };
-    let walked = match walked {
-        Ok(w) => w,
-        Err(ParseError::Malformed { .. }) if whole && prep.bare => {
-            return Ok(Probe::NotDicom(
-                "no DICM magic at byte 128, and the data set it seems to start with is \
-                 malformed",
-            ));
-        }
-        Err(e) => return Err(e),
-    };
-    let Some(pixel) = walked.pixel else {
-        return Ok(Probe::NotImage);
-    };
-    let header = parse::decode_header(&walked, prep.syntax)?;
-    if u64::from(pixel.len) < header.frame_bytes() {
-        return Err(ParseError::PixelTruncated {
-            declared: header.frame_bytes(),
-            available: u64::from(pixel.len),
-        });
-    }
-    Ok(Probe::Image(Box::new(header)))
-}
-
-/// Probes a file: reads its first [`PROBE_BYTES`], and the rest only when the header needs
-/// it.
-fn probe(path: &Path) -> Result<Probe, DicomError> {
-    let mut file = File::open(path).map_err(|e| DicomError::io(path, e))?;
-    let len = file.metadata().map_err(|e| DicomError::io(path, e))?.len();
-    let mut buf = Vec::with_capacity(len.min(PROBE_BYTES) as usize);
-    (&mut file)
-        .take(PROBE_BYTES)
-        .read_to_end(&mut buf)
-        .map_err(|e| DicomError::io(path, e))?;
-    if (buf.len() as u64) < PROBE_BYTES {
-        return probe_bytes(&buf, buf.len() as u64, true).map_err(|e| DicomError::parse(path, e));
-    }
-    match probe_bytes(&buf, len, false) {
-        Ok(p @ (Probe::NotDicom(_) | Probe::Image(_))) => return Ok(p),
-        Ok(Probe::NotImage) | Err(_) => {}
-    }
-    file.read_to_end(&mut buf)
-        .map_err(|e| DicomError::io(path, e))?;
-    probe_bytes(&buf, buf.len() as u64, true).map_err(|e| DicomError::parse(path, e))
-}
-
-/// Reads the header of one DICOM image file, without its pixel data (only the start of the
-/// file is read when the header fits in it).
+/// Reads the header of one DICOM image file, without its pixel data.
 pub fn read_dicom_header(path: &Path) -> Result<DicomHeader, DicomError> {
-    match probe(path)? {
-        Probe::Image(h) => Ok(*h),
+    match object::probe(path)? {
+        Probe::Image(h, _) => Ok(*h),
         Probe::NotImage => Err(DicomError::NotAnImage {
             path: path.to_path_buf(),
         }),
@@ -831,79 +810,23 @@ pub fn read_dicom_header(path: &Path) -> Result<DicomHeader, DicomError> {
     }
 }
 
-/// Reads a whole file, parses it and decodes its pixels into `out` (`rows * columns`
-/// values of the type matching the header). Returns the header.
-fn read_pixels_into<T: FromWord>(
-    path: &Path,
-    bytes: &[u8],
-    expected: Option<&DicomHeader>,
-    out: &mut [T],
-) -> Result<DicomHeader, DicomError> {
-    let fail = |e| DicomError::parse(path, e);
-    let prep = parse::prepare(bytes).map_err(fail)?;
-    let syn = prep.syntax.syntax();
-    let walked = match &prep.inflated {
-        Some(v) => parse::walk(v, 0, syn, v.len() as u64, true),
-        None => parse::walk(bytes, prep.start, syn, bytes.len() as u64, false),
-    }
-    .map_err(fail)?;
-    let Some(pixel) = walked.pixel else {
-        return Err(DicomError::NotAnImage {
-            path: path.to_path_buf(),
-        });
-    };
-    let header = parse::decode_header(&walked, prep.syntax).map_err(fail)?;
-    let info = header.check_format(path)?;
-    if let Some(exp) = expected {
-        let same = exp.rows == header.rows
-            && exp.columns == header.columns
-            && exp.bits_allocated == header.bits_allocated
-            && exp.bits_stored == header.bits_stored
-            && exp.high_bit == header.high_bit
-            && exp.pixel_representation == header.pixel_representation;
-        if !same {
-            return Err(DicomError::Unsupported {
-                path: path.to_path_buf(),
-                what: "the file changed while the series was read".into(),
-            });
-        }
-    }
-    let needed = header.frame_bytes();
-    let value = match pixel.value {
-        Some(v) if v.len() as u64 >= needed => v,
-        Some(v) => {
-            return Err(DicomError::TruncatedPixelData {
-                path: path.to_path_buf(),
-                needed,
-                found: v.len() as u64,
-            });
-        }
-        None => {
-            return Err(DicomError::TruncatedPixelData {
-                path: path.to_path_buf(),
-                needed: u64::from(pixel.len),
-                found: 0,
-            });
+/// Runs `$body` on the typed vector of one of the sample types DICOM images have (8, 16 or
+/// 32 bits, signed or not); other types (never allocated here) are an internal error.
+macro_rules! dicom_data {
+    ($data:expr, $v:ident => $body:expr) => {
+        match $data {
+            VolumeData::U8($v) => $body,
+            VolumeData::I8($v) => $body,
+            VolumeData::U16($v) => $body,
+            VolumeData::I16($v) => $body,
+            VolumeData::U32($v) => $body,
+            VolumeData::I32($v) => $body,
+            _ => Err(DicomError::Unsupported {
+                path: PathBuf::new(),
+                what: "internal: unexpected buffer type".into(),
+            }),
         }
     };
-    if out.len() != header.pixel_count() {
-        return Err(DicomError::Unsupported {
-            path: path.to_path_buf(),
-            what: "the file changed while the series was read".into(),
-        });
-    }
-    let ow = pixel.vr.as_ref().is_none_or(|vr| vr == b"OW");
-    let big = syn.big;
-    let layout = PixelLayout {
-        bytes: info.bytes,
-        big,
-        swap_pairs: big && ow && info.bytes == 1,
-        shift: info.shift,
-        bits: info.bits,
-        signed: info.signed,
-    };
-    parse::decode_pixels(value, &layout, out);
-    Ok(header)
 }
 
 /// Allocates a buffer for `n` values of the type a header describes.
@@ -918,92 +841,185 @@ fn alloc_data(h: &DicomHeader, n: usize) -> VolumeData {
     }
 }
 
-/// Reads one DICOM image file with its pixels (masked to Bits Stored, sign-extended, in the
-/// stored type, without the rescale).
+/// Refuses a transfer syntax this build cannot decode.
+fn check_decodable(path: &Path, h: &DicomHeader) -> Result<(), DicomError> {
+    if h.transfer_syntax.is_decoded() {
+        return Ok(());
+    }
+    Err(DicomError::UnsupportedTransferSyntax {
+        path: path.to_path_buf(),
+        uid: h.transfer_syntax.uid().to_owned(),
+        name: Some(h.transfer_syntax.name()),
+    })
+}
+
+/// Decodes frame `frame` of an opened file into a typed buffer of the right type and length.
+fn decode_into(
+    path: &Path,
+    obj: &dicom_object::DefaultDicomObject,
+    px: &object::Pixels,
+    h: &DicomHeader,
+    frame: u32,
+    data: &mut [impl FromWord],
+) -> Result<(), DicomError> {
+    object::decode_frame(path, obj, px, h, frame, data)
+}
+
+/// Reads one DICOM image file with its pixels (the first frame of a multi-frame file),
+/// masked to Bits Stored, sign-extended, in the stored type, without the rescale and, for
+/// MONOCHROME1, not inverted.
 pub fn read_dicom_slice(path: &Path) -> Result<DicomSlice, DicomError> {
-    let bytes = std::fs::read(path).map_err(|e| DicomError::io(path, e))?;
-    let header = match probe_bytes(&bytes, bytes.len() as u64, true) {
-        Ok(Probe::Image(h)) => *h,
-        Ok(Probe::NotImage) => {
+    // The header first: its checks (the file holds the declared pixels) come before the
+    // pixel data is read.
+    object::probe(path)?;
+    let obj = object::open(path, false)?.map_err(|reason| DicomError::NotDicom {
+        path: path.to_path_buf(),
+        reason,
+    })?;
+    let header = match object::header(path, &obj)? {
+        Probe::Image(h, _) => *h,
+        Probe::NotImage | Probe::NotDicom(_) => {
             return Err(DicomError::NotAnImage {
                 path: path.to_path_buf(),
             });
         }
-        Ok(Probe::NotDicom(reason)) => {
-            return Err(DicomError::NotDicom {
-                path: path.to_path_buf(),
-                reason,
-            });
-        }
-        Err(e) => return Err(DicomError::parse(path, e)),
     };
     header.check_format(path)?;
+    check_decodable(path, &header)?;
+    let px = object::pixels(path, &obj, &header)?;
     let mut data = alloc_data(&header, header.pixel_count());
-    let header = decode_into(path, &bytes, Some(&header), &mut data)?;
+    dicom_data!(&mut data, v => decode_into(path, &obj, &px, &header, 0, v))?;
     Ok(DicomSlice { header, data })
 }
 
-/// Decodes a file's pixels into a typed buffer of the right type and length.
-fn decode_into(
-    path: &Path,
-    bytes: &[u8],
-    expected: Option<&DicomHeader>,
-    data: &mut VolumeData,
-) -> Result<DicomHeader, DicomError> {
-    match data {
-        VolumeData::U8(v) => read_pixels_into(path, bytes, expected, v),
-        VolumeData::I8(v) => read_pixels_into(path, bytes, expected, v),
-        VolumeData::U16(v) => read_pixels_into(path, bytes, expected, v),
-        VolumeData::I16(v) => read_pixels_into(path, bytes, expected, v),
-        VolumeData::U32(v) => read_pixels_into(path, bytes, expected, v),
-        VolumeData::I32(v) => read_pixels_into(path, bytes, expected, v),
-        _ => Err(DicomError::Unsupported {
-            path: path.to_path_buf(),
-            what: "internal: unexpected buffer type".into(),
-        }),
-    }
-}
-
-/// The image files of a directory, probed.
+/// The image frames found under a path, probed: one entry per frame (a multi-frame file
+/// gives several, each with its frame's position).
 struct Scan {
     images: Vec<(PathBuf, DicomHeader)>,
     skipped: usize,
 }
 
-/// Probes every regular file of a directory (sub-directories are ignored).
-fn scan_dir(dir: &Path) -> Result<Scan, DicomError> {
-    let meta = std::fs::metadata(dir).map_err(|e| DicomError::io(dir, e))?;
-    if meta.is_file() {
-        return Err(DicomError::SingleFile {
-            path: dir.to_path_buf(),
-        });
-    }
-    let mut files = Vec::new();
+/// Folders are searched this deep (a PACS export nests patient, study, series).
+const MAX_DEPTH: usize = 16;
+
+/// The regular files below `dir`, sorted, in sub-folders too (symbolic links to files are
+/// followed, links to folders are not, so no loop is possible).
+fn collect_files(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(), DicomError> {
+    let mut entries = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(|e| DicomError::io(dir, e))? {
         let entry = entry.map_err(|e| DicomError::io(dir, e))?;
-        let path = entry.path();
-        // Follows symbolic links; broken links and special files are skipped.
-        if std::fs::metadata(&path).is_ok_and(|m| m.is_file()) {
-            files.push(path);
+        entries.push(entry.path());
+    }
+    entries.sort();
+    for path in entries {
+        let is_link_or_dir = std::fs::symlink_metadata(&path)
+            .map(|m| (m.file_type().is_symlink(), m.is_dir()))
+            .unwrap_or((false, false));
+        match is_link_or_dir {
+            (false, true) if depth < MAX_DEPTH => collect_files(&path, depth + 1, out)?,
+            (false, true) => {}
+            _ => {
+                // Follows symbolic links to files; broken links and special files are skipped.
+                if std::fs::metadata(&path).is_ok_and(|m| m.is_file()) {
+                    out.push(path);
+                }
+            }
         }
     }
-    files.sort();
-    let probed: Vec<Result<Probe, DicomError>> = files.par_iter().map(|p| probe(p)).collect();
+    Ok(())
+}
+
+/// Whether a path names a DICOMDIR (the index file of DICOM media).
+fn is_dicomdir(path: &Path) -> bool {
+    path.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.eq_ignore_ascii_case("DICOMDIR"))
+}
+
+/// The files a path stands for: a folder's files (sub-folders too); a DICOMDIR's folder.
+fn files_of(path: &Path) -> Result<Vec<PathBuf>, DicomError> {
+    let meta = std::fs::metadata(path).map_err(|e| DicomError::io(path, e))?;
+    let dir = if meta.is_dir() {
+        path.to_path_buf()
+    } else if is_dicomdir(path) {
+        path.parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."))
+            .to_path_buf()
+    } else {
+        return Ok(vec![path.to_path_buf()]);
+    };
+    let mut files = Vec::new();
+    collect_files(&dir, 0, &mut files)?;
+    Ok(files)
+}
+
+/// Probes files in parallel; images are expanded into their frames. With `tolerant`, a file
+/// that fails to parse is skipped like a non-DICOM one (the siblings of a file a series is
+/// opened from: only the files of its series matter).
+fn probe_files(files: Vec<PathBuf>, tolerant: bool) -> Result<Scan, DicomError> {
+    let probed: Vec<Result<Probe, DicomError>> =
+        files.par_iter().map(|p| object::probe(p)).collect();
     let mut images = Vec::new();
     let mut skipped = 0;
     for (path, p) in files.into_iter().zip(probed) {
-        match p? {
-            Probe::Image(h) => images.push((path, *h)),
-            Probe::NotDicom(_) | Probe::NotImage => skipped += 1,
+        match p {
+            Ok(Probe::Image(h, frames)) => {
+                for f in frames {
+                    let mut fh = (*h).clone();
+                    fh.frame = f.index;
+                    fh.image_position = f.position;
+                    fh.image_orientation = f.orientation.or(h.image_orientation);
+                    images.push((path.clone(), fh));
+                }
+            }
+            Ok(Probe::NotDicom(_) | Probe::NotImage) => skipped += 1,
+            Err(_) if tolerant => skipped += 1,
+            Err(e) => return Err(e),
         }
     }
-    if images.is_empty() {
+    Ok(Scan { images, skipped })
+}
+
+/// The image frames a path stands for: every image file below a folder (or a DICOMDIR's
+/// folder); for a single file, the file itself when it holds several frames, else the series
+/// it belongs to in its folder (as viewers open a series from one of its files).
+fn scan(path: &Path) -> Result<Scan, DicomError> {
+    let files = files_of(path)?;
+    let single = files.len() == 1 && files[0] == path;
+    let scan = probe_files(files, false)?;
+    if single {
+        let Some((_, h)) = scan.images.first() else {
+            return Err(match object::probe(path)? {
+                Probe::NotDicom(reason) => DicomError::NotDicom {
+                    path: path.to_path_buf(),
+                    reason,
+                },
+                _ => DicomError::NotAnImage {
+                    path: path.to_path_buf(),
+                },
+            });
+        };
+        if h.number_of_frames == 1 {
+            let uid = h.series_uid.clone();
+            let dir = path
+                .parent()
+                .filter(|p| !p.as_os_str().is_empty())
+                .unwrap_or(Path::new("."));
+            let mut siblings = Vec::new();
+            collect_files(dir, MAX_DEPTH, &mut siblings)?;
+            let mut all = probe_files(siblings, true)?;
+            all.images.retain(|(_, h)| h.series_uid == uid);
+            return Ok(all);
+        }
+    }
+    if scan.images.is_empty() {
         return Err(DicomError::NoDicomFiles {
-            dir: dir.to_path_buf(),
-            skipped,
+            dir: path.to_path_buf(),
+            skipped: scan.skipped,
         });
     }
-    Ok(Scan { images, skipped })
+    Ok(scan)
 }
 
 /// A series: its summary and the indices of its files in the scan.
@@ -1048,7 +1064,7 @@ fn group_series(images: &[(PathBuf, DicomHeader)]) -> Vec<Group> {
 /// Lists the image series of a directory (for `blobby info`): UID, description, modality,
 /// slice count and image size, in the order [`DicomOptions::series`] indexes.
 pub fn list_series(dir: &Path) -> Result<Vec<SeriesSummary>, DicomError> {
-    let scan = scan_dir(dir)?;
+    let scan = scan(dir)?;
     Ok(group_series(&scan.images)
         .into_iter()
         .map(|g| g.summary)
@@ -1354,15 +1370,17 @@ fn series_geometry(
     })
 }
 
-/// Reads a directory of DICOM slices into a volume.
+/// Reads a DICOM series into a volume, from a folder (with its sub-folders), a DICOMDIR, or
+/// one file (see the module docs).
 ///
-/// Every regular file in `dir` is probed; files that are not DICOM images are skipped and
-/// counted in [`DicomSeries::skipped_files`]. When the directory holds several series,
-/// `opts.series` selects one (by UID or 1-based index), else the error lists them. The
+/// Every regular file found is probed; files that are not DICOM images are skipped and
+/// counted in [`DicomSeries::skipped_files`]. When the files hold several series,
+/// `opts.series` selects one (by Series Instance UID or Series Number), else the error lists
+/// them. The
 /// series must have at least 2 slices with the same size, format, orientation, pixel spacing
 /// and rescale, evenly spaced along the slice normal. See the module docs for the frame.
 pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries, DicomError> {
-    let scan = scan_dir(dir)?;
+    let scan = scan(dir)?;
     let groups = group_series(&scan.images);
     let group = match (&opts.series, groups.len()) {
         (None, 1) => &groups[0],
@@ -1373,21 +1391,29 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
             });
         }
         (Some(sel), _) => {
-            let by_uid = groups.iter().find(|g| g.summary.uid == sel.trim());
-            let by_index = || {
-                sel.trim()
-                    .parse::<usize>()
-                    .ok()
-                    .and_then(|i| i.checked_sub(1))
-                    .and_then(|i| groups.get(i))
+            let sel_t = sel.trim();
+            let by_uid: Vec<&Group> = groups.iter().filter(|g| g.summary.uid == sel_t).collect();
+            let by_number: Vec<&Group> = match sel_t.parse::<i64>() {
+                Ok(n) => groups
+                    .iter()
+                    .filter(|g| g.summary.series_number == Some(n))
+                    .collect(),
+                Err(_) => Vec::new(),
             };
-            match by_uid.or_else(by_index) {
-                Some(g) => g,
-                None => {
+            match (by_uid.first().copied(), by_number.as_slice()) {
+                (Some(g), _) | (None, &[g]) => g,
+                (None, []) => {
                     return Err(DicomError::UnknownSeries {
                         dir: dir.to_path_buf(),
                         selection: sel.clone(),
                         series: groups.into_iter().map(|g| g.summary).collect(),
+                    });
+                }
+                (None, _) => {
+                    return Err(DicomError::AmbiguousSeries {
+                        dir: dir.to_path_buf(),
+                        selection: sel.clone(),
+                        series: by_number.iter().map(|g| g.summary.clone()).collect(),
                     });
                 }
             }
@@ -1429,6 +1455,12 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
     // by data on disk.
     let mut data = alloc_data(h0, total);
     fill_slices(&mut data, per_slice, &ordered)?;
+    // MONOCHROME1 shows high values dark: inverted, the same level means the same tissue as
+    // in MONOCHROME2 images.
+    let inverted = h0.photometric == "MONOCHROME1";
+    if inverted {
+        invert_stored(&mut data, h0.bits_stored, h0.is_signed());
+    }
     let volume = Volume::new(dims, data)
         .map_err(|source| DicomError::Volume {
             dir: dir.to_path_buf(),
@@ -1448,7 +1480,13 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
         description: h0.series_description.clone(),
         modality: h0.modality.clone(),
         study_uid: h0.study_uid.clone(),
-        photometric: h0.photometric.clone(),
+        photometric: if inverted {
+            "MONOCHROME2".into()
+        } else {
+            h0.photometric.clone()
+        },
+        inverted_monochrome1: inverted,
+        series_number: h0.series_number,
         slices: nz,
         skipped_files: scan.skipped,
         files: ordered.iter().map(|(p, _)| p.to_path_buf()).collect(),
@@ -1456,7 +1494,24 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
     })
 }
 
-/// Reads the slices in parallel, each into its part of the volume buffer.
+/// Inverts stored samples within the range of `bits` bits: `v -> lo + hi - v`.
+fn invert_stored(data: &mut VolumeData, bits: u16, signed: bool) {
+    let bits = u32::from(bits.clamp(1, 32));
+    let (lo, hi): (i64, i64) = if signed {
+        (-(1i64 << (bits - 1)), (1i64 << (bits - 1)) - 1)
+    } else {
+        (0, (1i64 << bits) - 1)
+    };
+    let _ = dicom_data!(data, v => {
+        for x in v.iter_mut() {
+            *x = (lo + hi - i64::from(*x)) as _;
+        }
+        Ok(())
+    });
+}
+
+/// Reads the frames in parallel, each into its part of the volume buffer; a file is opened
+/// and decoded once for all of its frames.
 fn fill_slices(
     data: &mut VolumeData,
     per_slice: usize,
@@ -1467,25 +1522,32 @@ fn fill_slices(
         per_slice: usize,
         ordered: &[(&Path, &DicomHeader)],
     ) -> Result<(), DicomError> {
-        let results: Vec<Result<(), DicomError>> = out
-            .par_chunks_mut(per_slice)
-            .zip(ordered.par_iter())
-            .map(|(chunk, (path, h))| {
-                let bytes = std::fs::read(path).map_err(|e| DicomError::io(path, e))?;
-                read_pixels_into(path, &bytes, Some(h), chunk).map(|_| ())
+        // The volume's slots, handed to the files that hold them.
+        type Slots<'a, T> = Vec<(&'a DicomHeader, &'a mut [T])>;
+        let mut files: Vec<(&Path, Slots<'_, T>)> = Vec::new();
+        for ((path, h), chunk) in ordered.iter().zip(out.chunks_mut(per_slice)) {
+            match files.iter_mut().find(|(p, _)| p == path) {
+                Some((_, slots)) => slots.push((h, chunk)),
+                None => files.push((path, vec![(h, chunk)])),
+            }
+        }
+        let results: Vec<Result<(), DicomError>> = files
+            .into_par_iter()
+            .map(|(path, slots)| {
+                let obj = object::open(path, false)?.map_err(|reason| DicomError::NotDicom {
+                    path: path.to_path_buf(),
+                    reason,
+                })?;
+                let px = object::pixels(path, &obj, slots[0].0)?;
+                for (h, chunk) in slots {
+                    decode_into(path, &obj, &px, h, h.frame, chunk)?;
+                }
+                Ok(())
             })
             .collect();
         results.into_iter().collect()
     }
-    match data {
-        VolumeData::U8(v) => fill(v, per_slice, ordered),
-        VolumeData::I8(v) => fill(v, per_slice, ordered),
-        VolumeData::U16(v) => fill(v, per_slice, ordered),
-        VolumeData::I16(v) => fill(v, per_slice, ordered),
-        VolumeData::U32(v) => fill(v, per_slice, ordered),
-        VolumeData::I32(v) => fill(v, per_slice, ordered),
-        _ => Ok(()),
-    }
+    dicom_data!(data, v => fill(v, per_slice, ordered))
 }
 
 #[cfg(test)]
@@ -1513,6 +1575,7 @@ mod tests {
             samples_per_pixel: 1,
             photometric: "MONOCHROME2".into(),
             number_of_frames: 1,
+            frame: 0,
             bits_allocated: 16,
             bits_stored: 12,
             high_bit: 11,
@@ -1575,14 +1638,23 @@ mod tests {
 
     #[test]
     fn syntax_uids() {
-        for t in TransferSyntax::ALL {
+        for t in TransferSyntax::ALL
+            .into_iter()
+            .chain(TransferSyntax::COMPRESSED)
+        {
             assert_eq!(TransferSyntax::from_uid(t.uid()), Some(t));
+            assert_eq!(t.is_compressed(), TransferSyntax::COMPRESSED.contains(&t));
         }
         assert_eq!(
             TransferSyntax::from_uid("1.2.840.10008.1.2.1\0"),
             Some(TransferSyntax::ExplicitVrLittleEndian)
         );
-        assert_eq!(TransferSyntax::from_uid("1.2.840.10008.1.2.4.70"), None);
+        assert_eq!(
+            TransferSyntax::from_uid("1.2.840.10008.1.2.4.70"),
+            Some(TransferSyntax::JpegLosslessSv1)
+        );
+        // Video: known by name, not read.
+        assert_eq!(TransferSyntax::from_uid("1.2.840.10008.1.2.4.100"), None);
         assert_eq!(mm(2.0), "2");
         assert_eq!(mm(-0.00001), "0");
         assert_eq!(mm(1.25), "1.25");
