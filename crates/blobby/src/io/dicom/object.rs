@@ -15,7 +15,7 @@ use dicom_object::{DefaultDicomObject, FileMetaTableBuilder, InMemDicomObject, O
 use dicom_pixeldata::PixelDecoder;
 use dicom_transfer_syntax_registry::TransferSyntaxRegistry;
 
-use super::parse::{FromWord, PixelLayout, decode_pixels, tag};
+use super::parse::{FromWord, PixelLayout, decode_pixels, decode_words, tag};
 use super::{DicomError, DicomHeader, TransferSyntax};
 
 /// What opening a file found.
@@ -563,9 +563,11 @@ pub(super) fn probe(path: &Path) -> Result<Probe, DicomError> {
 }
 
 /// The pixel data of an opened file, ready to cut into frames: native samples as
-/// little-endian bytes (converted once), or the object itself for encapsulated data.
-pub(super) enum Pixels {
-    Native(Vec<u8>),
+/// little-endian bytes or as the 16-bit words dicom-rs read (no copy), or the object itself
+/// for encapsulated data.
+pub(super) enum Pixels<'a> {
+    Native(std::borrow::Cow<'a, [u8]>),
+    Words(&'a [u16]),
     Encapsulated,
 }
 
@@ -574,11 +576,11 @@ pub(super) enum Pixels {
 /// An OW element is read as 16-bit words in the file's byte order; samples of other sizes
 /// in a big-endian file need their bytes put back: 8-bit samples are the words' bytes in
 /// stored order, 32-bit samples two words, high word first.
-pub(super) fn pixels(
+pub(super) fn pixels<'a>(
     path: &Path,
-    obj: &DefaultDicomObject,
+    obj: &'a DefaultDicomObject,
     h: &DicomHeader,
-) -> Result<Pixels, DicomError> {
+) -> Result<Pixels<'a>, DicomError> {
     let e = obj
         .get(tags::PIXEL_DATA)
         .ok_or_else(|| DicomError::NotAnImage {
@@ -587,19 +589,21 @@ pub(super) fn pixels(
     let big = h.transfer_syntax == TransferSyntax::ExplicitVrBigEndian;
     Ok(match e.value() {
         Value::PixelSequence(_) => Pixels::Encapsulated,
-        Value::Primitive(PrimitiveValue::U8(v)) => Pixels::Native(v.to_vec()),
-        Value::Primitive(PrimitiveValue::U16(v)) => Pixels::Native(match (big, h.bits_allocated) {
-            (true, 8) => v.iter().flat_map(|w| w.to_be_bytes()).collect(),
-            (true, 32) => v
-                .chunks(2)
-                .flat_map(|p| {
-                    let (hi, lo) = (p[0], p.get(1).copied().unwrap_or(0));
-                    lo.to_le_bytes().into_iter().chain(hi.to_le_bytes())
-                })
-                .collect(),
-            _ => v.iter().flat_map(|w| w.to_le_bytes()).collect(),
-        }),
-        Value::Primitive(p) => Pixels::Native(p.to_bytes().into_owned()),
+        Value::Primitive(PrimitiveValue::U8(v)) => Pixels::Native(std::borrow::Cow::Borrowed(v)),
+        Value::Primitive(PrimitiveValue::U16(v)) => match (big, h.bits_allocated) {
+            (_, 16) => Pixels::Words(v),
+            (true, 8) => Pixels::Native(v.iter().flat_map(|w| w.to_be_bytes()).collect()),
+            (true, 32) => Pixels::Native(
+                v.chunks(2)
+                    .flat_map(|p| {
+                        let (hi, lo) = (p[0], p.get(1).copied().unwrap_or(0));
+                        lo.to_le_bytes().into_iter().chain(hi.to_le_bytes())
+                    })
+                    .collect(),
+            ),
+            _ => Pixels::Native(v.iter().flat_map(|w| w.to_le_bytes()).collect()),
+        },
+        Value::Primitive(p) => Pixels::Native(p.to_bytes().into_owned().into()),
         Value::Sequence(_) => {
             return Err(read_error(
                 path,
@@ -691,9 +695,15 @@ pub(super) fn decode_frame<T: FromWord>(
         bits: info.bits,
         signed: info.signed,
     };
+    if out.len() != h.pixel_count() {
+        return Err(DicomError::Unsupported {
+            path: path.to_path_buf(),
+            what: "the file changed while the series was read".into(),
+        });
+    }
     let decoded;
     let bytes: &[u8] = match pixels {
-        Pixels::Native(_) if h.transfer_syntax.is_compressed() => {
+        Pixels::Native(_) | Pixels::Words(_) if h.transfer_syntax.is_compressed() => {
             return Err(DicomError::Decode {
                 path: path.to_path_buf(),
                 syntax: h.transfer_syntax,
@@ -712,6 +722,19 @@ pub(super) fn decode_frame<T: FromWord>(
                 });
             }
             &all[start as usize..end as usize]
+        }
+        Pixels::Words(words) => {
+            let n = h.pixel_count();
+            let start = n * frame as usize;
+            let Some(w) = words.get(start..start + n) else {
+                return Err(DicomError::TruncatedPixelData {
+                    path: path.to_path_buf(),
+                    needed: 2 * (start + n) as u64,
+                    found: 2 * words.len() as u64,
+                });
+            };
+            decode_words(w, &layout, out);
+            return Ok(());
         }
         Pixels::Encapsulated => {
             let fail = |message: String| DicomError::Decode {
@@ -736,12 +759,6 @@ pub(super) fn decode_frame<T: FromWord>(
             d
         }
     };
-    if out.len() != h.pixel_count() {
-        return Err(DicomError::Unsupported {
-            path: path.to_path_buf(),
-            what: "the file changed while the series was read".into(),
-        });
-    }
     decode_pixels(bytes, &layout, out);
     Ok(())
 }

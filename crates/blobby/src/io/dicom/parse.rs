@@ -179,24 +179,7 @@ impl_from_word!(u8 => u8, i8 => u8, u16 => u16, i16 => u16, u32 => u32, i32 => u
 
 /// Decodes `out.len()` samples from `src` (which must hold at least `out.len() * bytes`).
 pub(super) fn decode_pixels<T: FromWord>(src: &[u8], lay: &PixelLayout, out: &mut [T]) {
-    let full = lay.shift == 0 && lay.bits as usize == lay.bytes * 8;
-    let mask = if lay.bits >= 32 {
-        u32::MAX
-    } else {
-        (1u32 << lay.bits) - 1
-    };
-    let ext = 32 - lay.bits.clamp(1, 32);
-    let fix = |raw: u32| -> u32 {
-        if full {
-            return raw;
-        }
-        let v = (raw >> lay.shift) & mask;
-        if lay.signed {
-            (((v << ext) as i32) >> ext) as u32
-        } else {
-            v
-        }
-    };
+    let fix = sample_fix(lay);
     match lay.bytes {
         1 => {
             for (i, o) in out.iter_mut().enumerate() {
@@ -225,6 +208,36 @@ pub(super) fn decode_pixels<T: FromWord>(src: &[u8], lay: &PixelLayout, out: &mu
                 };
                 *o = T::from_word(fix(w));
             }
+        }
+    }
+}
+
+/// [`decode_pixels`] for 16-bit samples already read as words.
+pub(super) fn decode_words<T: FromWord>(src: &[u16], lay: &PixelLayout, out: &mut [T]) {
+    let fix = sample_fix(lay);
+    for (o, &w) in out.iter_mut().zip(src) {
+        *o = T::from_word(fix(u32::from(w)));
+    }
+}
+
+/// Masks a stored word to Bits Stored at High Bit and sign-extends it.
+fn sample_fix(lay: &PixelLayout) -> impl Fn(u32) -> u32 + '_ {
+    let full = lay.shift == 0 && lay.bits as usize == lay.bytes * 8;
+    let mask = if lay.bits >= 32 {
+        u32::MAX
+    } else {
+        (1u32 << lay.bits) - 1
+    };
+    let ext = 32 - lay.bits.clamp(1, 32);
+    move |raw: u32| -> u32 {
+        if full {
+            return raw;
+        }
+        let v = (raw >> lay.shift) & mask;
+        if lay.signed {
+            (((v << ext) as i32) >> ext) as u32
+        } else {
+            v
         }
     }
 }
