@@ -170,6 +170,27 @@ impl Conventions {
     }
 }
 
+/// The furthest position reported so far: threads report progress out of order, and a bar
+/// moved only by what passes this never runs backwards.
+#[derive(Default)]
+struct Forward(AtomicU64);
+
+impl Forward {
+    /// Whether `done` is further than anything reported before (and records it).
+    fn advance(&self, done: u64) -> bool {
+        self.0.fetch_max(done, Ordering::Relaxed) < done
+    }
+}
+
+/// The label of a level's bar: its stage, its name and, with several, which of them.
+fn level_label(name: &str, i: usize, n: usize) -> String {
+    if n > 1 {
+        format!("meshing {name} ({}/{n})", i + 1)
+    } else {
+        format!("meshing {name}")
+    }
+}
+
 /// A progress bar for one stage, labelled, and the callback that moves it (only forwards:
 /// threads report out of order).
 fn progress(
@@ -189,11 +210,10 @@ fn progress(
     );
     pb.set_message(label);
     let bar = pb.clone();
-    let high = AtomicU64::new(0);
+    let high = Forward::default();
     let cb: blobby::extract::Progress = Arc::new(move |done, total| {
         bar.set_length(total);
-        let prev = high.fetch_max(done, Ordering::Relaxed);
-        if done > prev {
+        if high.advance(done) {
             bar.set_position(done);
         }
     });
@@ -615,12 +635,7 @@ fn mesh_volume(
                 v
             }
         };
-        let label = if levels.len() > 1 {
-            format!("meshing {} ({}/{})", level.name, i + 1, levels.len())
-        } else {
-            format!("meshing {}", level.name)
-        };
-        let (pb, cb) = progress(quiet, label);
+        let (pb, cb) = progress(quiet, level_label(&level.name, i, levels.len()));
         let vo = VolumeOptions {
             extract: ExtractOptions {
                 progress: cb,
@@ -696,6 +711,17 @@ mod tests {
             let v: Vec<String> = bad_items.iter().map(|s| s.to_string()).collect();
             assert!(parse_levels(&v).is_err(), "{bad_items:?}");
         }
+    }
+
+    #[test]
+    fn progress_never_runs_backwards_and_names_its_level() {
+        let f = Forward::default();
+        assert!(f.advance(5));
+        assert!(!f.advance(3), "a late report of less work is not shown");
+        assert!(!f.advance(5));
+        assert!(f.advance(9));
+        assert_eq!(level_label("skin", 0, 2), "meshing skin (1/2)");
+        assert_eq!(level_label("iso_300", 0, 1), "meshing iso_300");
     }
 
     #[test]

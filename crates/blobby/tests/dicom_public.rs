@@ -249,3 +249,85 @@ fn malformed_rle_is_an_error_not_a_panic() {
         assert!(e.to_string().contains("RLE"), "{e}");
     }
 }
+
+/// A few files of the pydicom-data package (CI: `BLOBBY_PYDICOM_DATA`).
+fn data_files() -> Option<PathBuf> {
+    match std::env::var_os("BLOBBY_PYDICOM_DATA") {
+        Some(p) => Some(PathBuf::from(p)),
+        None => {
+            eprintln!("BLOBBY_PYDICOM_DATA is not set: pydicom-data's files are not checked");
+            None
+        }
+    }
+}
+
+#[test]
+fn jpeg_lossless_decodes() {
+    let Some(d) = data_files() else { return };
+    for (name, ts, bits) in [
+        ("JPEG-LL.dcm", TransferSyntax::JpegLosslessSv1, 16),
+        (
+            "JPGLosslessP14SV1_1s_1f_8b.dcm",
+            TransferSyntax::JpegLosslessSv1,
+            8,
+        ),
+    ] {
+        let s = read_dicom_slice(&d.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.header.transfer_syntax, ts, "{name}");
+        assert_eq!(s.header.bits_allocated, bits, "{name}");
+        let vals: Vec<f64> = (0..s.data.len())
+            .map(|i| s.data.get_f64(i).unwrap())
+            .collect();
+        let distinct = {
+            let mut v: Vec<u64> = vals.iter().map(|x| x.to_bits()).collect();
+            v.sort_unstable();
+            v.dedup();
+            v.len()
+        };
+        assert!(
+            distinct > 16,
+            "{name}: {distinct} distinct values (a failed decode?)"
+        );
+    }
+}
+
+#[test]
+fn one_multi_frame_mr_in_every_transfer_syntax() {
+    let Some(d) = data_files() else { return };
+    let reference = read_dicom_slice(&d.join("emri_small.dcm")).unwrap();
+    assert_eq!(
+        read_dicom_header(&d.join("emri_small.dcm"))
+            .unwrap()
+            .number_of_frames,
+        10
+    );
+    for (name, ts) in [
+        (
+            "emri_small_big_endian.dcm",
+            TransferSyntax::ExplicitVrBigEndian,
+        ),
+        ("emri_small_RLE.dcm", TransferSyntax::RleLossless),
+        (
+            "emri_small_jpeg_2k_lossless.dcm",
+            TransferSyntax::Jpeg2000Lossless,
+        ),
+        (
+            "emri_small_jpeg_ls_lossless.dcm",
+            TransferSyntax::JpegLsLossless,
+        ),
+    ] {
+        if !ts.is_decoded() {
+            continue;
+        }
+        let s = read_dicom_slice(&d.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(s.header.number_of_frames, 10, "{name}");
+        assert!(
+            s.data == reference.data,
+            "{name}: the first frame differs from emri_small.dcm"
+        );
+    }
+    // Without Image Orientation the frames make no volume, and the message says why.
+    let tmp = copied(&d, &["emri_small.dcm"], "emri");
+    let e = read_dicom_series(&tmp.0.join("emri_small.dcm"), &DicomOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("Image Orientation"), "{e}");
+}
