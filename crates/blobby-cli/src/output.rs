@@ -239,11 +239,19 @@ pub fn write(
     let mut staged: Vec<(TemporaryFile, &PathBuf)> = Vec::new();
     for (mesh, target) in meshes.iter().zip(targets) {
         let name = target.file_name().unwrap_or_default().to_string_lossy();
-        let tmp = target.with_file_name(format!(".{name}.part-{pid}"));
-        blobby::io::write_atomic(&tmp, |w| write_to(w, std::slice::from_ref(mesh)))
-            .map_err(|e| anyhow!("{}", strip_temp(&e, &tmp, target)))
+        let part = target.with_file_name(format!(".{name}.part-{pid}"));
+        let write_part = || -> Result<TemporaryFile> {
+            let (guard, file) = TemporaryFile::create(part.clone())?;
+            let mut w = std::io::BufWriter::with_capacity(1 << 20, file);
+            write_to(&mut w, std::slice::from_ref(mesh))?;
+            let file = w.into_inner().map_err(|e| e.into_error())?;
+            file.sync_all()?;
+            Ok(guard)
+        };
+        let guard = write_part()
+            .map_err(|e| anyhow!("{}", strip_temp(e.as_ref(), &part, target)))
             .with_context(|| format!("writing {}", target.display()))?;
-        staged.push((TemporaryFile::new(tmp), target));
+        staged.push((guard, target));
     }
     for (tmp, target) in staged {
         std::fs::rename(tmp.path(), target)

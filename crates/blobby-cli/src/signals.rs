@@ -34,14 +34,17 @@ mod unix {
             .name("signals".into())
             .spawn(move || {
                 if let Some(sig) = signals.forever().next() {
-                    blobby::io::remove_temporary_files();
                     let name = match sig {
                         SIGINT => "interrupted",
                         SIGTERM => "terminated",
                         _ => "hung up",
                     };
-                    eprintln!("blobby: {name}; no output written");
-                    std::process::exit(128 + sig);
+                    // The files are removed, and the process ends, under the lock that
+                    // creating a temporary file takes: none can appear in between.
+                    blobby::io::remove_temporary_files_then(|_| {
+                        eprintln!("blobby: {name}; no output written");
+                        std::process::exit(128 + sig)
+                    });
                 }
             });
     }

@@ -200,10 +200,17 @@ pub struct TemporaryFile {
 }
 
 impl TemporaryFile {
-    /// Takes charge of `path` (a file this process has just created).
-    pub fn new(path: PathBuf) -> TemporaryFile {
-        pending().push(path.clone());
-        TemporaryFile { path: Some(path) }
+    /// Creates the new file `path` (an error if it exists) and takes charge of it. It is
+    /// created and listed in one step, under the lock [`remove_temporary_files_then`] holds,
+    /// so that a signal handler never misses a file that exists.
+    pub fn create(path: PathBuf) -> std::io::Result<(TemporaryFile, File)> {
+        let mut list = pending();
+        let file = fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&path)?;
+        list.push(path.clone());
+        Ok((TemporaryFile { path: Some(path) }, file))
     }
 
     /// The file's path.
@@ -236,15 +243,22 @@ impl Drop for TemporaryFile {
 }
 
 /// Removes the temporary files of every write in progress ([`write_atomic`], and any
-/// [`TemporaryFile`]), and returns how many there were. For a program's signal handler
-/// thread, just before it exits: the writes themselves are not stopped, so call it only when
-/// the process is about to end.
+/// [`TemporaryFile`]), and returns how many there were. The writes themselves are not
+/// stopped: a program ending on a signal should use [`remove_temporary_files_then`].
 pub fn remove_temporary_files() -> usize {
-    let list = std::mem::take(&mut *pending());
-    for p in &list {
+    remove_temporary_files_then(|n| n)
+}
+
+/// Removes the temporary files of every write in progress, then runs `f` with their count
+/// while still holding the list's lock, so that no write can create a new one meanwhile. For
+/// a signal handler thread: `remove_temporary_files_then(|_| std::process::exit(130))`.
+pub fn remove_temporary_files_then<R>(f: impl FnOnce(usize) -> R) -> R {
+    let mut list = pending();
+    let n = list.len();
+    for p in list.drain(..) {
         let _ = fs::remove_file(p);
     }
-    list.len()
+    f(n)
 }
 
 /// Writes a file atomically: `f` writes into a buffered temporary file
@@ -275,19 +289,15 @@ pub fn write_atomic(
             tmp_name.push(name);
             tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
             let tmp = dir.join(tmp_name);
-            match fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&tmp)
-            {
-                Ok(file) => break (tmp, file),
+            match TemporaryFile::create(tmp.clone()) {
+                Ok((guard, file)) => break (tmp, (guard, file)),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && attempt < 100 => {
                     attempt += 1;
                 }
                 Err(e) => return Err(e.into()),
             }
         };
-        let guard = TemporaryFile::new(tmp.clone());
+        let (guard, file) = file;
         let mut w = BufWriter::with_capacity(1 << 20, file);
         f(&mut w)?;
         let file = w
