@@ -136,7 +136,7 @@ pub fn check_target(target: &Path, inputs: &[&Path]) -> Result<()> {
                     )));
                 }
             }
-        } else if same_file(&meta, &im) {
+        } else if same_file(target, &meta, input, &im) {
             return Err(bad(anyhow!(
                 "the output '{}' is the input '{}'; writing it would overwrite the input",
                 target.display(),
@@ -147,17 +147,17 @@ pub fn check_target(target: &Path, inputs: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Whether two paths are one file: the same device and inode (hard links too).
 #[cfg(unix)]
-fn same_file(a: &std::fs::Metadata, b: &std::fs::Metadata) -> bool {
+fn same_file(_: &Path, a: &std::fs::Metadata, _: &Path, b: &std::fs::Metadata) -> bool {
     use std::os::unix::fs::MetadataExt;
     a.dev() == b.dev() && a.ino() == b.ino()
 }
 
+/// Whether two paths are one file: without inode numbers, the same canonical path.
 #[cfg(not(unix))]
-fn same_file(a: &std::fs::Metadata, b: &std::fs::Metadata) -> bool {
-    // Without inode numbers: the same size and modification time is taken as the same file
-    // only together with equal canonical paths, checked by the caller's path comparison.
-    a.len() == b.len() && a.modified().ok() == b.modified().ok()
+fn same_file(a: &Path, _: &std::fs::Metadata, b: &Path, _: &std::fs::Metadata) -> bool {
+    matches!((a.canonicalize(), b.canonicalize()), (Ok(x), Ok(y)) if x == y)
 }
 
 /// Colours of the glTF meshes of successive iso levels (skin, bone, ...).

@@ -244,57 +244,59 @@ fn tag_u32(t: Tag) -> u32 {
     tag(t.group(), t.element())
 }
 
+/// The element `t` when present and not empty.
+fn present(obj: &InMemDicomObject, t: Tag) -> Option<&dicom_object::mem::InMemElement> {
+    get(obj, t).filter(|e| !e.is_empty())
+}
+
+/// An invalid value of element `t`.
+fn invalid(path: &Path, t: Tag, message: String) -> DicomError {
+    DicomError::InvalidValue {
+        path: path.to_path_buf(),
+        tag: tag_u32(t),
+        message,
+    }
+}
+
 /// An integer element, `None` when absent or empty; an error when present but not a number.
 fn int<T: num_traits::NumCast + Copy>(
     path: &Path,
     obj: &InMemDicomObject,
     t: Tag,
 ) -> Result<Option<T>, DicomError> {
-    let Some(e) = get(obj, t) else {
+    let Some(e) = present(obj, t) else {
         return Ok(None);
-    };
-    if e.is_empty() {
-        return Ok(None);
-    }
-    let invalid = |message: String| DicomError::InvalidValue {
-        path: path.to_path_buf(),
-        tag: tag_u32(t),
-        message,
     };
     let v: i64 = match unknown_bytes(e) {
-        // A binary US in an UN element, or an IS written as text.
-        Some(&[a, b]) => i64::from(u16::from_le_bytes([a, b])),
-        Some(_) => {
+        // An IS written as text, or a binary US, in an UN element.
+        Some(b) if b.iter().all(|c| c.is_ascii_digit() || b" +-\0".contains(c)) => {
             let s = elem_text(e).unwrap_or_default();
             s.parse()
-                .map_err(|_| invalid(format!("is not an integer ({s:?})")))?
+                .map_err(|_| invalid(path, t, format!("is not an integer ({s:?})")))?
+        }
+        Some(&[a, b]) => i64::from(u16::from_le_bytes([a, b])),
+        Some(b) => {
+            return Err(invalid(
+                path,
+                t,
+                format!("is {} bytes of no integer", b.len()),
+            ));
         }
         None => e
             .to_int()
-            .map_err(|err| invalid(format!("is not an integer ({err})")))?,
+            .map_err(|err| invalid(path, t, format!("is not an integer ({err})")))?,
     };
     num_traits::cast(v)
         .map(Some)
-        .ok_or_else(|| DicomError::InvalidValue {
-            path: path.to_path_buf(),
-            tag: tag_u32(t),
-            message: format!("is {v}, out of range"),
-        })
+        .ok_or_else(|| invalid(path, t, format!("is {v}, out of range")))
 }
 
 /// A list of numbers, `None` when absent or empty.
 fn float_list(path: &Path, obj: &InMemDicomObject, t: Tag) -> Result<Option<Vec<f64>>, DicomError> {
-    let Some(e) = get(obj, t) else {
+    let Some(e) = present(obj, t) else {
         return Ok(None);
     };
-    if e.is_empty() {
-        return Ok(None);
-    }
-    let bad = |message: String| DicomError::InvalidValue {
-        path: path.to_path_buf(),
-        tag: tag_u32(t),
-        message,
-    };
+    let bad = |message: String| invalid(path, t, message);
     let v: Vec<f64> = match unknown_bytes(e) {
         Some(_) => {
             let s = elem_text(e).unwrap_or_default();
@@ -323,11 +325,11 @@ fn floats<const N: usize>(
         return Ok(None);
     };
     if v.len() < N {
-        return Err(DicomError::InvalidValue {
-            path: path.to_path_buf(),
-            tag: tag_u32(t),
-            message: format!("has {} values; expected {N}", v.len()),
-        });
+        return Err(invalid(
+            path,
+            t,
+            format!("has {} values; expected {N}", v.len()),
+        ));
     }
     let mut out = [0.0; N];
     out.copy_from_slice(&v[..N]);
@@ -761,4 +763,49 @@ pub(super) fn decode_frame<T: FromWord>(
     };
     decode_pixels(bytes, &layout, out);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dicom_core::{DataElement, VR};
+
+    #[test]
+    fn unknown_vr_elements_are_read_as_their_standard_values() {
+        let p = Path::new("f.dcm");
+        let obj = InMemDicomObject::from_element_iter([
+            // IS and DS written as text, and a binary US, each with VR UN.
+            DataElement::new(
+                tags::NUMBER_OF_FRAMES,
+                VR::UN,
+                PrimitiveValue::U8(b"12".to_vec().into()),
+            ),
+            DataElement::new(
+                tags::ROWS,
+                VR::UN,
+                PrimitiveValue::U8(vec![0x00, 0x02].into()),
+            ),
+            DataElement::new(
+                tags::IMAGE_POSITION_PATIENT,
+                VR::UN,
+                PrimitiveValue::U8(b"1.5\\-2\\3e1 ".to_vec().into()),
+            ),
+            DataElement::new(
+                tags::COLUMNS,
+                VR::UN,
+                PrimitiveValue::U8(vec![1, 2, 3].into()),
+            ),
+        ]);
+        assert_eq!(
+            int::<u32>(p, &obj, tags::NUMBER_OF_FRAMES).unwrap(),
+            Some(12)
+        );
+        assert_eq!(int::<u16>(p, &obj, tags::ROWS).unwrap(), Some(512));
+        assert_eq!(
+            floats::<3>(p, &obj, tags::IMAGE_POSITION_PATIENT).unwrap(),
+            Some([1.5, -2.0, 30.0])
+        );
+        assert!(int::<u16>(p, &obj, tags::COLUMNS).is_err());
+        assert_eq!(int::<u16>(p, &obj, tags::BITS_STORED).unwrap(), None);
+    }
 }
