@@ -2,13 +2,22 @@
 
 use crate::mesh::volume_read_options;
 use crate::{InfoArgs, bad};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use std::io::Write;
 
 pub fn info_command(a: &InfoArgs) -> Result<()> {
-    let stdout = std::io::stdout();
-    let mut out = stdout.lock();
-    let out: &mut dyn Write = &mut out;
+    // The report is made whole, then written: a standard output that cannot be written
+    // (`>/dev/full`) is then one error that says so.
+    let mut text = Vec::new();
+    report(a, &mut text)?;
+    let mut stdout = std::io::stdout().lock();
+    stdout
+        .write_all(&text)
+        .and_then(|()| stdout.flush())
+        .context("writing to standard output")
+}
+
+fn report(a: &InfoArgs, out: &mut dyn Write) -> Result<()> {
     let is_mesh = blobby::io::MeshFormat::from_path(&a.file).is_ok() && !a.file.is_dir();
     if !is_mesh {
         return volume_info(a, out);
@@ -59,6 +68,9 @@ fn volume_info(a: &InfoArgs, out: &mut dyn Write) -> Result<()> {
     }
     let ro = volume_read_options(&a.series, None)?;
     let file = blobby::io::read_volume(&a.file, &ro).map_err(bad)?;
+    for w in &file.warnings {
+        say!("warning: {}", blobby::limits::escape_cut(w, 2000));
+    }
     let vol = &file.volume;
     let h = blobby::stats::Histogram::of(vol, 256);
     let otsu = h.otsu();

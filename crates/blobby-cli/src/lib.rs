@@ -1,6 +1,15 @@
 //! The `blobby` command line: raw arguments become validated settings in one step, then the
 //! library does the work. Exit status: 0 success, 1 the work failed, 2 bad arguments or input.
 
+/// Writes a line to standard error. A standard error that cannot be written
+/// (`2>/dev/full`, a closed pipe) loses the line, never the work.
+macro_rules! say {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), $($t)*);
+    }};
+}
+
 mod info;
 mod mesh;
 mod output;
@@ -23,6 +32,15 @@ pub struct Cli {
     /// Print nothing but errors.
     #[arg(long, short, global = true)]
     pub quiet: bool,
+    /// The memory budget, checked before every large allocation (voxels, decompressed data,
+    /// meshes, scene files): bytes or K, M, G, T (binary: 4G is 4 GiB). Default: 3/4 of the
+    /// memory available to this process.
+    #[arg(long, global = true, value_parser = parse_max_memory)]
+    pub max_memory: Option<u64>,
+    /// Let a header name data files outside its own folder (an absolute path, `..`, a link
+    /// that leads out): a detached NRRD's `data file`. Without it such a name is refused.
+    #[arg(long, global = true)]
+    pub allow_outside_data: bool,
     #[command(subcommand)]
     pub command: Command,
 }
@@ -301,7 +319,9 @@ fn error_message(e: &anyhow::Error) -> String {
     let marker = BadInput.to_string();
     let mut msg = String::from("error");
     for c in e.chain() {
-        let text = c.to_string();
+        // Text from input files may hold control characters (a terminal's escapes): shown
+        // escaped, and a cause of unbounded length is cut.
+        let text = blobby::limits::escape_cut(&c.to_string(), 2000);
         if text == marker || text.is_empty() || msg.contains(&text) {
             continue;
         }
@@ -341,7 +361,7 @@ where
             let marker = BadInput.to_string();
             let input = e.downcast_ref::<BadInput>().is_some()
                 || e.chain().any(|c| c.to_string() == marker);
-            eprintln!("{}", error_message(&e));
+            say!("{}", error_message(&e));
             if input { 2 } else { 1 }
         }
     }
@@ -355,8 +375,14 @@ fn extract_error(e: ExtractError) -> anyhow::Error {
     if input { bad(e) } else { e }
 }
 
+fn parse_max_memory(s: &str) -> Result<u64, String> {
+    blobby::limits::parse_size(s)
+}
+
 /// Runs a parsed command line.
 pub fn run(cli: &Cli) -> Result<()> {
+    blobby::limits::set_memory_budget(cli.max_memory);
+    blobby::limits::set_allow_outside_data(cli.allow_outside_data);
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = cli.threads {
         pool = pool.num_threads(n as usize);

@@ -308,10 +308,15 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             .ok_or_else(|| bad(anyhow!("no scene given")))?;
         let targets = output::targets(&out, &["surface"])?;
         let scene = if stdin_scene {
+            // No more text than the memory budget lets the parser take.
+            let most = blobby::limits::memory_budget() / blobby::scene::TOML_MEMORY_FACTOR;
             let mut text = String::new();
-            std::io::stdin().read_to_string(&mut text).map_err(|e| {
-                bad(anyhow::Error::new(e).context("reading the scene from standard input"))
-            })?;
+            std::io::stdin()
+                .take(most + 1)
+                .read_to_string(&mut text)
+                .map_err(|e| {
+                    bad(anyhow::Error::new(e).context("reading the scene from standard input"))
+                })?;
             blobby::scene::parse(&text, "<stdin>").map_err(bad)?
         } else {
             blobby::scene::load(path).map_err(bad)?
@@ -333,12 +338,12 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         }
         add_stage_times(&mut timings, &stats);
         if stats.boundary_crossings > 0 && !quiet {
-            eprintln!(
+            say!(
                 "warning: the surface reaches the edge of the sampled bounds; the mesh is open there (set larger [mesh] bounds)"
             );
         }
         if mesh.triangles.is_empty() && !quiet {
-            eprintln!("warning: {}", empty_scene_message(&*field, &grid));
+            say!("warning: {}", empty_scene_message(&*field, &grid));
         }
         timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
         (vec![("surface".to_owned(), mesh)], targets)
@@ -362,7 +367,7 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         timings.insert("peak_memory_bytes".into(), peak.into());
     }
     if a.timings {
-        eprintln!("{}", serde_json::Value::Object(timings));
+        say!("{}", serde_json::Value::Object(timings));
     }
     if !quiet {
         report(&out, &targets, &meshes);
@@ -378,7 +383,7 @@ fn report(out: &Output, targets: &[std::path::PathBuf], meshes: &[(String, Mesh)
             None => "standard output".to_owned(),
             Some(_) => path.display().to_string(),
         };
-        eprintln!(
+        say!(
             "{place}: {name}: {} vertices, {} triangles",
             mesh.positions.len(),
             mesh.triangles.len()
@@ -551,10 +556,16 @@ fn mesh_volume(
                 frame: None,
                 series_uid: None,
                 series_number: None,
+                warnings: Vec::new(),
             })
             .map_err(bad)?,
         None => blobby::io::read_volume(path, &ro).map_err(bad)?,
     };
+    if !quiet {
+        for w in &file.warnings {
+            say!("warning: {}", blobby::limits::escape_cut(w, 2000));
+        }
+    }
     let mut vol = file.volume;
     if a.dims.is_none() {
         // --spacing and --origin give a frame to formats without one (.npy), or replace it.
@@ -630,7 +641,7 @@ fn mesh_volume(
                         ))
                     })?;
                 if !quiet {
-                    eprintln!("{}: iso level (Otsu) {v}", level.name);
+                    say!("{}: iso level (Otsu) {v}", level.name);
                 }
                 v
             }
@@ -651,14 +662,14 @@ fn mesh_volume(
         add_stage_times(timings, &stats);
         if !quiet {
             if stats.boundary_crossings > 0 && !a.close {
-                eprintln!(
+                say!(
                     "warning: {} (level {iso}): the surface is cut by the volume's boundary and left open there (--close closes it)",
                     level.name
                 );
             }
             if mesh.triangles.is_empty() {
                 let h = blobby::stats::Histogram::of(&vol, 1);
-                eprintln!(
+                say!(
                     "warning: {} (level {iso}): the surface is empty: nothing is {} this level (the values run from {} to {}; `blobby info {}` suggests levels)",
                     level.name,
                     if matches!(a.inside, Some(InsideArg::Below)) {

@@ -113,6 +113,14 @@ fn check_folder(output: &Path) -> Result<()> {
 /// `target` may be written: it is not a folder, and not an input (the same path, the same
 /// file under another name, or a file inside an input folder such as a DICOM slice).
 pub fn check_target(target: &Path, inputs: &[&Path]) -> Result<()> {
+    let name_len = target.file_name().map_or(0, |n| n.len());
+    if name_len > 255 {
+        return Err(bad(anyhow!(
+            "the output's file name is {name_len} bytes long, more than the 255 that file \
+             systems allow: {}",
+            blobby::limits::escape(&target.to_string_lossy())
+        )));
+    }
     let Ok(meta) = std::fs::metadata(target) else {
         return Ok(()); // a new file cannot be an input
     };
@@ -237,9 +245,10 @@ pub fn write(
     }
     let pid = std::process::id();
     let mut staged: Vec<(TemporaryFile, &PathBuf)> = Vec::new();
-    for (mesh, target) in meshes.iter().zip(targets) {
-        let name = target.file_name().unwrap_or_default().to_string_lossy();
-        let part = target.with_file_name(format!(".{name}.part-{pid}"));
+    for (i, (mesh, target)) in meshes.iter().zip(targets).enumerate() {
+        let name = target.file_name().unwrap_or_default();
+        let tag = format!("part-{pid}-{i}");
+        let part = target.with_file_name(blobby::io::temporary_name(name, &tag));
         let write_part = || -> Result<TemporaryFile> {
             let (guard, file) = TemporaryFile::create(part.clone())?;
             let mut w = std::io::BufWriter::with_capacity(1 << 20, file);

@@ -42,7 +42,7 @@ mod unix {
                     // The files are removed, and the process ends, under the lock that
                     // creating a temporary file takes: none can appear in between.
                     blobby::io::remove_temporary_files_then(|_| {
-                        eprintln!("blobby: {name}; no output written");
+                        say!("blobby: {name}; no output written");
                         std::process::exit(128 + sig)
                     });
                 }

@@ -102,6 +102,22 @@ pub fn human_bytes(b: f64) -> String {
     format!("{v:.1} {}", units[u])
 }
 
+/// Checks that 32-bit coordinates resolve cells of `cell` (the smallest step) at `reach`,
+/// the largest distance of the grid from the origin along any axis: their step there (one
+/// unit in the last place) must be at most 1/64 of a cell, or vertices would snap together
+/// and the mesh collapse.
+pub fn check_precision(reach: f64, cell: f64) -> Result<(), String> {
+    let step = reach * f32::EPSILON as f64;
+    if step * 64.0 <= cell {
+        return Ok(());
+    }
+    Err(format!(
+        "the grid reaches {reach:.6e} from the origin, where 32-bit coordinates step by \
+             {step:.2e}, too coarse for its cells of {cell:.2e}: the mesh would collapse; move it \
+             nearer the origin (a scan: --origin 0,0,0; a scene: translate its shapes)"
+    ))
+}
+
 /// A regular grid of nodes.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Grid3 {

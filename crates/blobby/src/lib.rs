@@ -29,6 +29,7 @@ pub mod field;
 pub mod filter;
 pub mod grid;
 pub mod io;
+pub mod limits;
 pub(crate) mod mem;
 pub mod mesh;
 pub mod phantom;

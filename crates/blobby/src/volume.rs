@@ -552,6 +552,32 @@ impl Volume {
                 message: format!("axes {:?} are degenerate (determinant 0)", self.axes),
             });
         }
+        // Each step must be a length that 32-bit mesh coordinates can hold, and the steps
+        // must span 3D by more than rounding: the determinant against the product of the
+        // lengths is the sine of the angles between them (a flat frame is near 0).
+        let len = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        for (i, a) in self.axes.iter().enumerate() {
+            let l = len(*a);
+            if !(1e-30..=1e30).contains(&l) {
+                return Err(VolumeError::Geometry {
+                    message: format!(
+                        "the step along axis {i} is {l:e} long, beyond what 32-bit mesh \
+                             coordinates hold (1e-30 to 1e30)"
+                    ),
+                });
+            }
+        }
+        let norms: f64 = self.axes.iter().map(|a| len(*a)).product();
+        let sine = (self.determinant() / norms).abs();
+        if sine < 1e-6 {
+            return Err(VolumeError::Geometry {
+                message: format!(
+                    "axes {:?} are nearly flat (they span {sine:.1e} of the volume of a cube \
+                         of the same steps)",
+                    self.axes
+                ),
+            });
+        }
         Ok(())
     }
 

@@ -346,10 +346,13 @@ property float x\nproperty float y\nproperty float z\nend_header\n\0\0\0\0";
     // And the same file with a sane count reads.
     let mut ok = glb.clone();
     let at = ok.windows(10).position(|w| w == b"4000000000").unwrap();
-    ok[at..at + 10].copy_from_slice(b"1         ");
+    ok[at..at + 10].copy_from_slice(b"0         ");
     let m = MeshFormat::Glb.read(&ok[..]).unwrap();
-    assert_eq!(m.positions.len(), 1);
-    assert!(m.triangles.is_empty());
+    assert!(m.positions.is_empty() && m.triangles.is_empty());
+    // One vertex, no indices: a triangle list cut short, which is an error, not a silent cut.
+    ok[at..at + 10].copy_from_slice(b"1         ");
+    let e = MeshFormat::Glb.read(&ok[..]).unwrap_err().to_string();
+    assert!(e.contains("not a multiple of 3"), "{e}");
 }
 
 // ----------------------------------------------------------------------------------------

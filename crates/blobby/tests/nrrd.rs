@@ -182,12 +182,20 @@ fn round_trip_every_type_detached() {
             Some(format!("{}.raw", t.name()).as_str())
         );
         assert_eq!(read_nrrd(&nhdr).unwrap(), vol, "{t}");
-        // Another directory: the header names an absolute path.
-        let other = dir.path("data");
+        // Another directory: the header names an absolute path, which is read only with
+        // --allow-outside-data (`limits::set_allow_outside_data`).
+        let other = dir.path("elsewhere");
         std::fs::create_dir_all(&other).unwrap();
+        let nhdr2 = dir.path(&format!("sub/{}.nhdr", t.name()));
+        std::fs::create_dir_all(nhdr2.parent().unwrap()).unwrap();
         let raw2 = other.join(format!("{}.raw", t.name()));
-        write_nrrd_detached(&nhdr, &raw2, &vol).unwrap();
-        assert_eq!(read_nrrd(&nhdr).unwrap(), vol, "{t}");
+        write_nrrd_detached(&nhdr2, &raw2, &vol).unwrap();
+        let e = read_nrrd(&nhdr2).unwrap_err().to_string();
+        assert!(e.contains("outside the header's folder"), "{e}");
+        blobby::limits::set_allow_outside_data(true);
+        let back = read_nrrd(&nhdr2);
+        blobby::limits::set_allow_outside_data(false);
+        assert_eq!(back.unwrap(), vol, "{t}");
     }
 }
 
@@ -335,15 +343,26 @@ fn spacings_directions_and_origin() {
     assert_eq!(v.axes, [[0.5, 0.0, 0.0], [0.0, 0.75, 0.0], [0.0, 0.0, 2.5]]);
     assert_eq!(v.origin, [0.0; 3]);
 
-    let v = read("nan.nrrd", "spacings: NaN 2 -1\n");
+    let v = read("neg.nrrd", "spacings: 1 2 -1\n");
     assert_eq!(v.spacing(), [1.0, 2.0, 1.0]);
     assert!(v.determinant() < 0.0);
+    // An unknown (NaN) spacing is refused rather than read as 1; so are spacings beside
+    // space directions, which the NRRD format forbids.
+    let mut nan = header("uint8", "encoding: raw\nspacings: NaN 2 -1\n\n").into_bytes();
+    nan.extend_from_slice(&raw);
+    assert!(read_nrrd(&dir.write("nan.nrrd", &nan)).is_err());
+    let mut both = header(
+        "uint8",
+        "encoding: raw\nspacings: 9 9 9\nspace directions: (1,0,0) (0,1,0) (0,0,1)\n\n",
+    )
+    .into_bytes();
+    both.extend_from_slice(&raw);
+    assert!(read_nrrd(&dir.write("both.nrrd", &both)).is_err());
 
-    // space directions win over spacings; the frame is kept exactly as written (LPS stays
-    // LPS, mirrored axes stay mirrored).
+    // The frame is kept exactly as written (LPS stays LPS, mirrored axes stay mirrored).
     let v = read(
         "lps.nrrd",
-        "space: left-posterior-superior\nspacings: 9 9 9\n\
+        "space: left-posterior-superior\n\
          space directions: (-0.5,0,0) (0,-0.5,0) (0,0,1.5)\nspace origin: (100.5,-20,3)\n",
     );
     assert_eq!(

@@ -92,7 +92,8 @@ pub struct ExtractOptions {
     pub method: Method,
     /// Normals.
     pub normals: NormalMode,
-    /// Refuse grids whose bookkeeping or output would need more bytes than this.
+    /// Refuse grids whose bookkeeping or output would need more bytes than this (default:
+    /// [`crate::limits::memory_budget`]).
     pub memory_limit: u64,
     /// Called now and then from worker threads.
     pub progress: Option<Progress>,
@@ -107,7 +108,7 @@ impl Default for ExtractOptions {
         Self {
             method: Method::Mc33,
             normals: NormalMode::Gradient,
-            memory_limit: 16 << 30,
+            memory_limit: crate::limits::memory_budget(),
             progress: None,
             cancel: None,
             field_sampling: FieldSampling::Auto,
@@ -312,6 +313,12 @@ pub fn extract_into(
             "a grid needs at least 2 nodes per axis, found {:?}",
             grid.dims
         )));
+    }
+    {
+        let far = grid.origin + grid.spacing * glam::Vec3::from(grid.dims.map(|d| d as f32 - 1.0));
+        let reach = grid.origin.abs().max(far.abs()).max_element() as f64;
+        crate::grid::check_precision(reach, grid.spacing.min_element() as f64)
+            .map_err(ExtractError::Input)?;
     }
     if let Some(values) = src.dense_values() {
         let nodes = dense::RelNodes {

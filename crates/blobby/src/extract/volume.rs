@@ -98,19 +98,24 @@ pub fn extract_volume_into(
             "the iso level {iso} is beyond what 32-bit floats hold"
         )));
     }
+    let mut reach = 0f64;
     for c in 0..8 {
         let ijk = [0, 1, 2].map(|a| ((c >> a) & 1) as f64 * (d[a] - 1) as f64);
-        if vol.index_to_world(ijk).iter().any(|x| x.abs() > limit) {
+        let w = vol.index_to_world(ijk);
+        if w.iter().any(|x| x.abs() > limit) {
             return Err(ExtractError::Input(
                 "the volume's world coordinates are beyond what 32-bit floats hold".into(),
             ));
         }
+        reach = w.iter().fold(reach, |r, x| r.max(x.abs()));
     }
+    let step = vol.spacing().into_iter().fold(f64::INFINITY, f64::min);
+    crate::grid::check_precision(reach, step).map_err(ExtractError::Input)?;
     // Any finite outside value will do for the padding: crossings are clamped near the
     // data's boundary anyway. (Without padding, the values' range is checked while the
     // samples are classified, in the same pass.)
     let pad_value = if pad > 0 {
-        let (lo, hi) = value_range_checked(vol, iso, limit)?;
+        let (lo, hi) = value_range_checked(vol, iso, f32::MAX as f64)?;
         let spread = (hi - iso).abs().max((lo - iso).abs());
         ((spread + 1.0) * 1e3).min(f32::MAX as f64 / 2.0) as f32
     } else {
@@ -124,19 +129,41 @@ pub fn extract_volume_into(
     if eo.normals == NormalMode::Gradient {
         eo.normals = NormalMode::Grid;
     }
-    let run = with_data!(&vol.data, v => {
-        let nodes = VolumeNodes::new(v, vol, dims, pad, sign, iso, pad_value, limit);
-        dense::extract_nodes_into(&nodes, &frame, &eo, mesh)
-    });
-    let stats = match run {
+    // A float64 volume whose values all lie within a few 32-bit steps of the level would
+    // lose its surface in the conversion to f32: its values are then taken relative to the
+    // level in f64 first (an affine map, which moves no vertex).
+    let narrow = matches!(vol.data, crate::volume::VolumeData::F64(_)) && {
+        let (lo, hi) = vol.value_range();
+        let m = lo.abs().max(hi.abs()).max(iso.abs());
+        lo.is_finite() && hi.is_finite() && hi - lo < m * (f32::EPSILON as f64) * 2048.0
+    };
+    let map = if narrow { Some((1.0, -iso)) } else { None };
+    let run = |map: Option<(f64, f64)>, mesh: &mut Mesh| {
+        with_data!(&vol.data, v => {
+            let mut nodes = VolumeNodes::new(v, vol, dims, pad, sign, iso, pad_value, limit);
+            if let Some((scale, shift)) = map {
+                nodes.remap(scale, shift);
+            }
+            dense::extract_nodes_into(&nodes, &frame, &eo, mesh)
+        })
+    };
+    let stats = match run(map, mesh) {
         Ok(r) => r,
         Err(DenseError::Extract(e)) => return Err(e),
         Err(DenseError::BadValue) => {
-            // Found while classifying: name the first bad voxel (or the range).
-            value_range_checked(vol, iso, limit)?;
-            return Err(ExtractError::Input(
-                "the volume holds values that cannot be meshed".into(),
-            ));
+            // Found while classifying. Finite values up to f32::MAX are valid data: their
+            // differences may overflow f32, so they are meshed again scaled by 1/4 (exact:
+            // the vertices do not move). Else the error names the first bad voxel.
+            value_range_checked(vol, iso, f32::MAX as f64)?;
+            match run(Some((0.25, map.map_or(0.0, |m| m.1 * 0.25))), mesh) {
+                Ok(r) => r,
+                Err(DenseError::Extract(e)) => return Err(e),
+                Err(DenseError::BadValue) => {
+                    return Err(ExtractError::Input(
+                        "the volume holds values that cannot be meshed".into(),
+                    ));
+                }
+            }
         }
     };
     Ok(stats)
@@ -226,6 +253,19 @@ impl<'a, T: Voxel> VolumeNodes<'a, T> {
         n.threshold = n.find_threshold();
         n.ints = n.int_interval();
         n
+    }
+
+    /// Maps every value `v` to `v * scale + shift` (the level too) before it is compared or
+    /// interpolated, in f64 on top of the volume's rescale: the same surface, with values
+    /// that fit f32 (`scale` 1/4 for values near f32::MAX) or keep their precision relative
+    /// to the level (`shift` = -level, for float64 values that f32 cannot tell apart).
+    fn remap(&mut self, scale: f64, shift: f64) {
+        let [slope, intercept] = self.rescale.unwrap_or([1.0, 0.0]);
+        self.rescale = Some([slope * scale, intercept * scale + shift]);
+        self.iso = self.iso * scale + shift;
+        self.row_check = true;
+        self.threshold = self.find_threshold();
+        self.ints = self.int_interval();
     }
 
     /// For 16-bit integer samples, the interval of [`VolumeNodes::ints`]. The (rescaled) value

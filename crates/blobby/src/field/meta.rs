@@ -632,6 +632,11 @@ impl Field for MetaGroupField {
         self.bounds
     }
 
+    /// Outside every element's support the density is 0: the value is the threshold.
+    fn outside_lower_bound(&self, _: f32) -> f32 {
+        self.threshold
+    }
+
     fn range(&self, b: &Aabb) -> Interval {
         let mut lo = 0.0f32;
         let mut hi = 0.0f32;

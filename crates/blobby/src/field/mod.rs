@@ -9,6 +9,7 @@ mod aabb;
 mod meta;
 mod ops;
 mod sdf;
+mod union_index;
 
 pub use aabb::{Aabb, Interval};
 pub use meta::{Kernel, MetaElement, MetaGroup, MetaGroupField, MetaKind};
@@ -49,6 +50,16 @@ pub trait Field: Send + Sync {
     /// A conservative range of the values over the box `b`: every value of the field at a
     /// point of `b` lies within it.
     fn range(&self, b: &Aabb) -> Interval;
+
+    /// A lower bound of the value at every point whose distance from [`Field::bounds`] is at
+    /// least `d > 0` (a non-decreasing function of `d`). The default, 0, says only that the
+    /// field is positive outside its bounds; distance fields grow like `d`, and a metaball
+    /// group is its threshold there. Unions of many children use it to skip children too far
+    /// away to be the minimum without evaluating them.
+    fn outside_lower_bound(&self, d: f32) -> f32 {
+        let _ = d;
+        0.0
+    }
 
     /// Values at many points; `out.len() == points.len()`.
     fn values(&self, points: &[Vec3], out: &mut [f32]) {
@@ -143,6 +154,9 @@ macro_rules! forward_field {
             }
             fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
                 (**self).values_on_lattice(region, lattice, out)
+            }
+            fn outside_lower_bound(&self, d: f32) -> f32 {
+                (**self).outside_lower_bound(d)
             }
         }
     };

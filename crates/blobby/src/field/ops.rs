@@ -4,6 +4,7 @@
 //! polynomial smooth minimum `smin(a, b, k) = mix(b, a, h) - k h (1 - h)` with
 //! `h = clamp(1/2 + (b - a) / 2k, 0, 1)`, which lies within `k/4` below `min(a, b)`.
 
+use super::union_index::{MIN_CHILDREN, UnionIndex};
 use super::{Aabb, BoxedField, Field, Interval};
 use glam::{Mat3, Quat, Vec3};
 use std::cell::RefCell;
@@ -139,62 +140,147 @@ impl CsgOp {
 }
 
 /// An n-ary CSG node: the operation folded left over the operands.
+///
+/// A union of many children ([`union_index`](super::union_index)) keeps an octree of which
+/// children can be the minimum where: values, ranges and gradients then fold only those, and
+/// give the same numbers as the fold over all of them.
 pub struct Csg {
     op: CsgOp,
     children: Vec<BoxedField>,
+    bounds: Aabb,
+    pub(super) index: Option<UnionIndex>,
 }
 
 impl Csg {
     /// `op` over `children` (at least one).
     pub fn new(op: CsgOp, children: Vec<BoxedField>) -> Self {
         assert!(!children.is_empty(), "a CSG node needs an operand");
-        Self { op, children }
+        let mut bounds = children[0].bounds();
+        for c in &children[1..] {
+            bounds = op.bounds(bounds, c.bounds());
+        }
+        let index = (op == CsgOp::Union && children.len() >= MIN_CHILDREN)
+            .then(|| UnionIndex::new(&children))
+            .flatten();
+        Self {
+            op,
+            children,
+            bounds,
+            index,
+        }
+    }
+
+    /// `op` over `children` without the index of a large union (to compare against).
+    #[cfg(test)]
+    pub(crate) fn unindexed(op: CsgOp, children: Vec<BoxedField>) -> Self {
+        let mut c = Self::new(op, children);
+        c.index = None;
+        c
+    }
+
+    /// Calls `f` with the children that decide the field over `region` (all of them, or
+    /// those the union's index keeps there).
+    fn with_children<R>(
+        &self,
+        region: &Aabb,
+        f: impl FnOnce(&mut dyn Iterator<Item = &BoxedField>) -> R,
+    ) -> R {
+        let mut f = Some(f);
+        if let Some(ix) = &self.index {
+            let r = ix.with_region(&self.children, region, |list| {
+                let f = f.take().expect("called once");
+                f(&mut list.iter().map(|&i| &self.children[i as usize]))
+            });
+            if let Some(r) = r {
+                return r;
+            }
+        }
+        let f = f.take().expect("called once");
+        f(&mut self.children.iter())
     }
 }
 
 impl Field for Csg {
     fn value(&self, p: Vec3) -> f32 {
-        let mut v = self.children[0].value(p);
-        for c in &self.children[1..] {
-            v = self.op.value(v, c.value(p));
-        }
-        v
+        self.with_children(&Aabb::new(p, p), |cs| {
+            let mut v = cs.next().map_or(f32::INFINITY, |c| c.value(p));
+            for c in cs {
+                v = self.op.value(v, c.value(p));
+            }
+            v
+        })
     }
     fn gradient(&self, p: Vec3) -> Vec3 {
-        let mut v = self.children[0].value(p);
-        let mut g = self.children[0].gradient(p);
-        for c in &self.children[1..] {
-            (v, g) = self.op.combine(v, c.value(p), g, c.gradient(p));
-        }
-        g
+        self.with_children(&Aabb::new(p, p), |cs| {
+            let Some(first) = cs.next() else {
+                return Vec3::ZERO;
+            };
+            let mut v = first.value(p);
+            let mut g = first.gradient(p);
+            for c in cs {
+                (v, g) = self.op.combine(v, c.value(p), g, c.gradient(p));
+            }
+            g
+        })
     }
     fn bounds(&self) -> Aabb {
-        let mut b = self.children[0].bounds();
-        for c in &self.children[1..] {
-            b = self.op.bounds(b, c.bounds());
+        self.bounds
+    }
+    fn outside_lower_bound(&self, d: f32) -> f32 {
+        // A point at distance d from these bounds is at least as far from the bounds of
+        // every child that bounds them (all of a union's, the first of a difference's).
+        let first = || self.children[0].outside_lower_bound(d);
+        let all = || {
+            self.children
+                .iter()
+                .map(|c| c.outside_lower_bound(d))
+                .fold(f32::INFINITY, f32::min)
+        };
+        match self.op {
+            CsgOp::Union => all(),
+            CsgOp::SmoothUnion(k) => (all() - 0.25 * k).max(0.0),
+            CsgOp::Difference | CsgOp::SmoothDifference(_) => first(),
+            CsgOp::Intersection | CsgOp::SmoothIntersection(_) => 0.0,
         }
-        b
     }
     fn range(&self, b: &Aabb) -> Interval {
-        let mut r = self.children[0].range(b);
-        for c in &self.children[1..] {
-            r = self.op.range(r, c.range(b));
-        }
-        r
+        self.with_children(b, |cs| {
+            let mut r = cs
+                .next()
+                .map_or(Interval::point(f32::INFINITY), |c| c.range(b));
+            for c in cs {
+                r = self.op.range(r, c.range(b));
+            }
+            r
+        })
     }
     fn values(&self, points: &[Vec3], out: &mut [f32]) {
         self.values_in(&Aabb::INFINITE, points, out);
     }
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
-        self.children[0].values_in(region, points, out);
-        with_f32(points.len(), |tmp| {
-            for c in &self.children[1..] {
-                c.values_in(region, points, tmp);
-                for (o, &t) in out.iter_mut().zip(tmp.iter()) {
-                    *o = self.op.value(*o, t);
+        // Points outside the region they come with are not covered by its children.
+        let region = if self.index.is_some() && region.is_finite() {
+            points
+                .iter()
+                .fold(*region, |b, &p| b.union(&Aabb::new(p, p)))
+        } else {
+            *region
+        };
+        self.with_children(&region, |cs| {
+            let Some(first) = cs.next() else {
+                out.fill(f32::INFINITY);
+                return;
+            };
+            first.values_in(&region, points, out);
+            with_f32(points.len(), |tmp| {
+                for c in cs {
+                    c.values_in(&region, points, tmp);
+                    for (o, &t) in out.iter_mut().zip(tmp.iter()) {
+                        *o = self.op.value(*o, t);
+                    }
                 }
-            }
-        });
+            });
+        })
     }
 }
 
@@ -253,6 +339,11 @@ impl Field for Transformed {
     }
     fn range(&self, b: &Aabb) -> Interval {
         self.child.range(&self.local_box(b)).scale(self.factor)
+    }
+    /// A point at distance `d` from these bounds (which hold the moved child's bounds) is
+    /// at least `d / largest scale` from the child's bounds in its own frame.
+    fn outside_lower_bound(&self, d: f32) -> f32 {
+        self.child.outside_lower_bound(d / self.scale.max_element()) * self.factor
     }
     fn values(&self, points: &[Vec3], out: &mut [f32]) {
         self.values_in(&Aabb::INFINITE, points, out);

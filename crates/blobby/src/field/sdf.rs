@@ -166,6 +166,15 @@ impl Field for Sdf {
         }
     }
 
+    /// Every primitive but the plane is an exact distance: at least the distance to the
+    /// bounds, which hold the surface.
+    fn outside_lower_bound(&self, d: f32) -> f32 {
+        match self {
+            Sdf::Plane { .. } => 0.0,
+            _ => d,
+        }
+    }
+
     fn range(&self, b: &Aabb) -> Interval {
         if let Sdf::Plane { normal, offset } = *self {
             let c = normal.dot(b.center()) - offset;

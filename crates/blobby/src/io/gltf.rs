@@ -33,6 +33,49 @@ const UNSIGNED_SHORT: u32 = 5123;
 const UNSIGNED_INT: u32 = 5125;
 const FLOAT: u32 = 5126;
 const TRIANGLES: u32 = 4;
+const TRIANGLE_STRIP: u32 = 5;
+const TRIANGLE_FAN: u32 = 6;
+
+/// The indices of a triangle list from those of a primitive of `mode`: a list as it is (its
+/// length a multiple of 3), a strip or a fan unrolled in the winding glTF specifies, with
+/// the degenerate triangles that join strips left out.
+fn triangle_list(mode: u32, idx: Vec<u32>) -> Result<Vec<u32>, String> {
+    let n = idx.len();
+    match mode {
+        TRIANGLES => {
+            if n % 3 != 0 {
+                return Err(format!(
+                    "{n} triangle indices, not a multiple of 3 (the last triangle is cut)"
+                ));
+            }
+            Ok(idx)
+        }
+        _ => {
+            if n > 0 && n < 3 {
+                return Err(format!(
+                    "a triangle {} of {n} indices",
+                    if mode == TRIANGLE_STRIP {
+                        "strip"
+                    } else {
+                        "fan"
+                    }
+                ));
+            }
+            let mut out = Vec::with_capacity(n.saturating_sub(2) * 3);
+            for i in 0..n.saturating_sub(2) {
+                let t = if mode == TRIANGLE_STRIP {
+                    [idx[i], idx[i + 1 + i % 2], idx[i + 2 - i % 2]]
+                } else {
+                    [idx[i + 1], idx[i + 2], idx[0]]
+                };
+                if t[0] != t[1] && t[1] != t[2] && t[0] != t[2] {
+                    out.extend_from_slice(&t);
+                }
+            }
+            Ok(out)
+        }
+    }
+}
 
 /// Base colour of the material [`write_glb`] gives its mesh (light grey, opaque).
 pub const DEFAULT_COLOR: [f32; 4] = [0.8, 0.8, 0.8, 1.0];
@@ -721,11 +764,45 @@ pub fn read_glb_with<R: Read>(r: R, opts: &GlbOptions) -> Result<Mesh, MeshIoErr
         }
     }
 
+    // What the expanded mesh will hold, checked against the memory budget before any of it
+    // is made: one small mesh instanced from many nodes can stand for a huge one.
+    // The counts are those of accessors checked against the binary chunk first, so that a
+    // count the file cannot hold is reported as such.
+    let accessor_count = |i: Option<usize>, what: &dyn Fn() -> String| {
+        i.map_or(Ok(0), |i| {
+            layout(&root, bin, i, &what()).map(|l| l.0.count as u64)
+        })
+    };
+    let mut bytes = 0u64;
+    for &(mi, _) in &instances {
+        for (pi, prim) in root.meshes[mi].primitives.iter().enumerate() {
+            if !matches!(prim.mode, TRIANGLES | TRIANGLE_STRIP | TRIANGLE_FAN) {
+                continue;
+            }
+            let verts = accessor_count(prim.attributes.get("POSITION").copied(), &|| {
+                format!("mesh {mi} primitive {pi} POSITION")
+            })?;
+            let idx = match prim.indices {
+                Some(_) => accessor_count(prim.indices, &|| "indices".to_string())?,
+                None => verts,
+            };
+            // Positions and normals (12 bytes each) and up to one triangle per index.
+            bytes = bytes
+                .saturating_add(verts.saturating_mul(24))
+                .saturating_add(idx.saturating_mul(12));
+        }
+    }
+    crate::limits::check_memory(bytes, || {
+        format!("the meshes of {} instance(s)", instances.len())
+    })
+    .map_err(|e| perr(e.to_string()))?;
+
     let mut out = Mesh::new();
     let mut all_normals = true;
     for (mi, world) in instances {
         for (pi, prim) in root.meshes[mi].primitives.iter().enumerate() {
-            if prim.mode != TRIANGLES {
+            // Points and lines bound no surface: they are left out.
+            if !matches!(prim.mode, TRIANGLES | TRIANGLE_STRIP | TRIANGLE_FAN) {
                 continue;
             }
             let what = format!("mesh {mi} primitive {pi} POSITION");
@@ -757,6 +834,8 @@ pub fn read_glb_with<R: Read>(r: R, opts: &GlbOptions) -> Result<Mesh, MeshIoErr
                     "mesh {mi} primitive {pi}: index {bad} out of range ({count} vertices)"
                 )));
             }
+            let indices = triangle_list(prim.mode, indices)
+                .map_err(|m| perr(format!("mesh {mi} primitive {pi}: {m}")))?;
             let base = u32::try_from(out.positions.len())
                 .ok()
                 .filter(|b| b.checked_add(count as u32).is_some() && count <= u32::MAX as usize)

@@ -206,13 +206,7 @@ pub(crate) fn tokens(line: &[u8]) -> impl Iterator<Item = &[u8]> {
 
 /// A token for an error message: lossy text, shortened.
 pub(crate) fn show(token: &[u8]) -> String {
-    let s = String::from_utf8_lossy(token);
-    if s.chars().count() > 40 {
-        let cut: String = s.chars().take(40).collect();
-        format!("{cut}...")
-    } else {
-        s.into_owned()
-    }
+    crate::limits::escape_cut(&String::from_utf8_lossy(token), 40)
 }
 
 /// Parses a token as `f32`.

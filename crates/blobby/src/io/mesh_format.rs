@@ -176,7 +176,7 @@ pub fn write_mesh(path: &Path, mesh: &Mesh) -> Result<(), MeshIoError> {
 pub fn read_mesh(path: &Path) -> Result<Mesh, MeshIoError> {
     let format = MeshFormat::from_path(path)?;
     let read = || -> Result<Mesh, MeshIoError> {
-        let file = File::open(path)?;
+        let file = crate::limits::open_regular(path)?;
         format.read(BufReader::new(file))
     };
     read().map_err(|e| e.in_file(path))
@@ -261,6 +261,22 @@ pub fn remove_temporary_files_then<R>(f: impl FnOnce(usize) -> R) -> R {
     f(n)
 }
 
+/// Longest file name most file systems take, in bytes.
+const MAX_NAME_BYTES: usize = 255;
+
+/// The name of a temporary file beside `name`: `.{name}.{tag}`, with `name` cut (at a
+/// character boundary) so that the whole stays within 255 bytes: a legal name of 250 bytes
+/// still gets a temporary file.
+pub fn temporary_name(name: &std::ffi::OsStr, tag: &str) -> std::ffi::OsString {
+    let name = name.to_string_lossy();
+    let room = MAX_NAME_BYTES.saturating_sub(2 + tag.len());
+    let mut end = name.len().min(room);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!(".{}.{tag}", &name[..end]).into()
+}
+
 /// Writes a file atomically: `f` writes into a buffered temporary file
 /// `.{name}.tmp-{pid}-{n}` in the same directory, which is flushed, synced and renamed
 /// onto `path`. On any error (or panic) the temporary file is removed, so `path` either
@@ -285,10 +301,8 @@ pub fn write_atomic(
         let mut attempt = 0;
         let (tmp, file) = loop {
             let n = TEMP_COUNTER.fetch_add(1, Ordering::Relaxed);
-            let mut tmp_name = std::ffi::OsString::from(".");
-            tmp_name.push(name);
-            tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
-            let tmp = dir.join(tmp_name);
+            let tag = format!("tmp-{}-{n}", std::process::id());
+            let tmp = dir.join(temporary_name(name, &tag));
             match TemporaryFile::create(tmp.clone()) {
                 Ok((guard, file)) => break (tmp, (guard, file)),
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && attempt < 100 => {

@@ -21,7 +21,7 @@ pub mod vtk;
 pub use gltf::{GlbOptions, UpAxis, read_glb, write_glb, write_glb_multi};
 pub use mesh_format::{
     MeshFormat, MeshIoError, TemporaryFile, read_mesh, remove_temporary_files,
-    remove_temporary_files_then, write_atomic, write_mesh,
+    remove_temporary_files_then, temporary_name, write_atomic, write_mesh,
 };
 pub use obj::{read_obj, write_obj};
 pub use ply::{read_ply, write_ply, write_ply_ascii};

@@ -462,7 +462,7 @@ type AnyReader<'a> = Box<dyn Read + 'a>;
 /// Opens a file, decompressing it if it starts with the gzip magic. Returns the reader,
 /// the file length and whether it is gzipped.
 fn open_maybe_gz(path: &Path) -> Result<(AnyReader<'static>, u64, bool), NiftiError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
     let len = file.metadata().map_err(|e| io_err(path, e))?.len();
     let (r, gz) = sniff_gzip(BufReader::new(file)).map_err(|e| io_err(path, e))?;
     Ok((r, len, gz))
@@ -899,6 +899,17 @@ fn read_data(
         }
     }
     let (source, origin, axes) = h.frame();
+    if source != FrameSource::Sform {
+        if let Some(a) = (1..4).find(|&a| !h.pixdim[a].is_finite()) {
+            return Err(header_err(
+                path,
+                format!(
+                    "pixdim[{a}] is {}: the voxel size must be a finite number",
+                    h.pixdim[a]
+                ),
+            ));
+        }
+    }
     if origin
         .iter()
         .chain(axes.iter().flatten())

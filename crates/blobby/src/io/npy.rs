@@ -173,7 +173,7 @@ impl NpyHeader {
 /// The data size is checked against the file length before any voxel memory is allocated;
 /// a file with more or fewer data bytes than the header declares is an error.
 pub fn read_npy(path: &Path) -> Result<Volume, NpyError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
     let len = file.metadata().map_err(|e| io_err(path, e))?.len();
     let mut r = BufReader::new(file);
     let h = read_header_from(&mut r, path)?;
@@ -207,7 +207,7 @@ pub fn read_npy_from<R: Read>(mut reader: R, name: &Path) -> Result<Volume, NpyE
 
 /// Reads and parses the header of a `.npy` file without its data.
 pub fn read_npy_header(path: &Path) -> Result<NpyHeader, NpyError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
     read_header_from(&mut BufReader::new(file), path)
 }
 
@@ -432,6 +432,58 @@ fn read_body<R: Read>(
     })
 }
 
+/// Reads a 2-dimensional `.npy` array (a table: rows of `columns` numbers, any numeric
+/// dtype, either order) as `f64` values row by row; returns the values and the number of
+/// columns. The size is checked against the file and the memory budget first.
+pub fn read_npy_table(path: &Path) -> Result<(Vec<f64>, usize), NpyError> {
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
+    let len = file.metadata().map_err(|e| io_err(path, e))?.len();
+    let mut r = io::BufReader::new(file);
+    let h = read_header_dims(&mut r, path, 2)?;
+    let (rows, cols) = (h.shape[0], h.shape[1]);
+    let count = rows.checked_mul(cols).filter(|&c| c <= raw_max_values());
+    let needed = count.map(|c| c.saturating_mul(h.scalar_type.size() as u64));
+    let Some((count, needed)) = count.zip(needed) else {
+        return Err(header_err(
+            path,
+            format!("shape ({rows}, {cols}) is too large"),
+        ));
+    };
+    if len.saturating_sub(h.data_offset) != needed {
+        return Err(truncated(
+            &h,
+            path,
+            needed,
+            len.saturating_sub(h.data_offset),
+        ));
+    }
+    crate::limits::check_io(count.saturating_mul(8), || {
+        format!("a table of {rows} x {cols} numbers")
+    })
+    .map_err(|e| io_err(path, e))?;
+    let count = count as usize;
+    let data = read_values(&mut r, h.scalar_type, count, h.big_endian, count)
+        .map_err(|f| io_err(path, f.error))?;
+    let (rows, cols) = (rows as usize, cols as usize);
+    let mut out = Vec::with_capacity(count);
+    for row in 0..rows {
+        for col in 0..cols {
+            // C order: a row is contiguous; Fortran order: a column is.
+            let i = if h.fortran_order {
+                col * rows + row
+            } else {
+                row * cols + col
+            };
+            out.push(data.get_f64(i).unwrap_or(f64::NAN));
+        }
+    }
+    Ok((out, cols))
+}
+
+fn raw_max_values() -> u64 {
+    crate::io::raw::MAX_VOXELS
+}
+
 /// The frame of a C-order array read as it is stored: storage axis 0 (fastest) is array axis
 /// 2, so it steps along world z; storage axis 2 is array axis 0, world x.
 pub const C_ORDER_AXES: [[f64; 3]; 3] = [[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]];
@@ -450,6 +502,12 @@ fn reversed<T: Copy>(v: &[T], d: [usize; 3]) -> Vec<T> {
 }
 
 fn read_header_from<R: Read>(r: &mut R, path: &Path) -> Result<NpyHeader, NpyError> {
+    read_header_dims(r, path, 3)
+}
+
+/// Reads a header whose shape has `ndim` dimensions (3: a volume, 2: a table, its shape
+/// kept as `[rows, columns, 1]`).
+fn read_header_dims<R: Read>(r: &mut R, path: &Path, ndim: usize) -> Result<NpyHeader, NpyError> {
     let mut pre = [0u8; 12];
     let got = read_full(r, &mut pre[..8]).map_err(|e| io_err(path, e))?;
     if got == 0 {
@@ -543,7 +601,18 @@ fn read_header_from<R: Read>(r: &mut R, path: &Path) -> Result<NpyHeader, NpyErr
         }
     };
     let shape = match get("shape")? {
-        PyValue::Tuple(v) if v.len() == 3 => [v[0], v[1], v[2]],
+        PyValue::Tuple(v) if v.len() == 3 && ndim == 3 => [v[0], v[1], v[2]],
+        PyValue::Tuple(v) if v.len() == 2 && ndim == 2 => [v[0], v[1], 1],
+        PyValue::Tuple(v) if ndim == 2 => {
+            return Err(NpyError::Unsupported {
+                path: path.to_path_buf(),
+                what: format!(
+                    "the array has {} dimensions (shape {}); a table of elements has 2 (rows, columns)",
+                    v.len(),
+                    PyValue::Tuple(v.clone()).describe()
+                ),
+            });
+        }
         PyValue::Tuple(v) => {
             return Err(NpyError::Unsupported {
                 path: path.to_path_buf(),

@@ -37,6 +37,7 @@
 //! std::fs::remove_dir_all(&dir).unwrap();
 //! ```
 
+use crate::limits::open_regular;
 use std::fs::File;
 use std::io::{self, BufRead, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -217,7 +218,7 @@ pub struct NrrdHeader {
     pub scalar_type: ScalarType,
     /// The `sizes` field.
     pub sizes: [usize; 3],
-    /// The `spacings` field; NaN for an unknown spacing (read as 1).
+    /// The `spacings` field (finite and non-zero; refused together with `space directions`).
     pub spacings: Option<[f64; 3]>,
     /// The `space` field, as written (e.g. `left-posterior-superior`).
     pub space: Option<String>,
@@ -294,7 +295,7 @@ pub fn parse_header(text: &str) -> Result<NrrdHeader, NrrdError> {
 
 /// Reads and parses the header of a NRRD file (`.nrrd` or `.nhdr`) without its data.
 pub fn read_header(path: &Path) -> Result<NrrdHeader, NrrdError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = open_regular(path).map_err(|e| io_err(path, e))?;
     let mut reader = BufReader::new(file);
     let (text, _) = read_header_lines(&mut reader, path)?;
     parse_header_text(&text, path)
@@ -306,7 +307,7 @@ pub fn read_header(path: &Path) -> Result<NrrdHeader, NrrdError> {
 /// comes from `space directions` (else `spacings`, else unit spacing) and `space origin`
 /// (else 0).
 pub fn read_nrrd(path: &Path) -> Result<Volume, NrrdError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = open_regular(path).map_err(|e| io_err(path, e))?;
     let mut reader = BufReader::new(file);
     let (text, ended_by_blank) = read_header_lines(&mut reader, path)?;
     let header = parse_header_text(&text, path)?;
@@ -325,8 +326,9 @@ pub fn read_nrrd(path: &Path) -> Result<Volume, NrrdError> {
     }
     let data = match &header.data_file {
         Some(name) => {
-            let data_path = resolve_data_path(path, name);
-            let file = File::open(&data_path).map_err(|source| NrrdError::DataFile {
+            let data_path = crate::limits::confined_path(path, name)
+                .map_err(|e| header_err(path, header.data_file_line, format!("data file {e}")))?;
+            let file = open_regular(&data_path).map_err(|source| NrrdError::DataFile {
                 path: path.to_path_buf(),
                 line: header.data_file_line,
                 data_path: data_path.clone(),
@@ -1018,6 +1020,14 @@ fn parse_header_text(text: &str, path: &Path) -> Result<NrrdHeader, NrrdError> {
     // spacings
     let spacings = match field("spacings") {
         None => None,
+        Some(f) if space_directions.is_some() => {
+            return Err(herr(
+                f.line,
+                "spacings and space directions are both given; the NRRD format allows only \
+                 one (space directions hold the spacing)"
+                    .to_string(),
+            ));
+        }
         Some(f) => {
             let tokens: Vec<&str> = f.value.split_whitespace().collect();
             if tokens.len() != dimension {
@@ -1034,10 +1044,13 @@ fn parse_header_text(text: &str, path: &Path) -> Result<NrrdHeader, NrrdError> {
                 let v: f64 = t.parse().map_err(|_| {
                     herr(f.line, format!("spacing '{}' is not a number", shorten(t)))
                 })?;
-                if v.is_infinite() || v == 0.0 {
+                if !v.is_finite() || v == 0.0 {
                     return Err(herr(
                         f.line,
-                        format!("spacing of axis {a} is {v} (must be finite and non-zero)"),
+                        format!(
+                            "spacing of axis {a} is {v} (a volume to mesh needs a finite, \
+                             non-zero spacing on every axis)"
+                        ),
                     ));
                 }
                 s[a] = v;
@@ -1163,18 +1176,6 @@ fn parse_header_text(text: &str, path: &Path) -> Result<NrrdHeader, NrrdError> {
         data_file_line,
         last_line,
     })
-}
-
-/// The data file named in a header, relative to the header's directory unless absolute.
-fn resolve_data_path(header_path: &Path, name: &str) -> PathBuf {
-    let p = Path::new(name);
-    if p.is_absolute() {
-        return p.to_path_buf();
-    }
-    match header_path.parent() {
-        Some(dir) if !dir.as_os_str().is_empty() => dir.join(p),
-        _ => p.to_path_buf(),
-    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1690,7 +1691,7 @@ mod tests {
     #[test]
     fn geometry_fields() {
         let h = header_with(
-            "space: left-posterior-superior\nspace directions: (0.5, 0,0) (0,-0.5,0)   (0,0.1,2.5)\nspace origin: (-10,20.5,3e2)\nspacings: 7 7 7\n",
+            "space: left-posterior-superior\nspace directions: (0.5, 0,0) (0,-0.5,0)   (0,0.1,2.5)\nspace origin: (-10,20.5,3e2)\n",
         )
         .unwrap();
         assert_eq!(h.space.as_deref(), Some("left-posterior-superior"));
@@ -1700,10 +1701,20 @@ mod tests {
             [[0.5, 0.0, 0.0], [0.0, -0.5, 0.0], [0.0, 0.1, 2.5]]
         );
         assert_eq!(h.origin(), [-10.0, 20.5, 300.0]);
-        let h = header_with("spacings: 0.5 nan -2\n").unwrap();
+        let h = header_with("spacings: 0.5 1 -2\n").unwrap();
         assert_eq!(
             h.axes(),
             [[0.5, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -2.0]]
+        );
+        // An unknown (NaN) spacing would be a silent guess, and the format forbids both
+        // fields at once.
+        assert!(header_with("spacings: 0.5 nan -2\n").is_err());
+        let both = "space directions: (1,0,0) (0,1,0) (0,0,1)\nspacings: 1 1 1\n";
+        assert!(
+            header_with(both)
+                .unwrap_err()
+                .to_string()
+                .contains("only one")
         );
         for bad in [
             "space directions: (1,0,0) (0,1,0) none\n",
@@ -1850,17 +1861,14 @@ mod tests {
             );
         }
         assert_eq!(
-            resolve_data_path(Path::new("/a/b/c.nhdr"), "d.raw"),
+            crate::limits::confined_path(Path::new("/a/b/c.nhdr"), "d.raw").unwrap(),
             PathBuf::from("/a/b/d.raw")
         );
         assert_eq!(
-            resolve_data_path(Path::new("c.nhdr"), "d.raw"),
+            crate::limits::confined_path(Path::new("c.nhdr"), "d.raw").unwrap(),
             PathBuf::from("d.raw")
         );
-        assert_eq!(
-            resolve_data_path(Path::new("/a/b/c.nhdr"), "/x/d.raw"),
-            PathBuf::from("/x/d.raw")
-        );
+        assert!(crate::limits::confined_path(Path::new("/a/b/c.nhdr"), "/x/d.raw").is_err());
     }
 
     #[test]

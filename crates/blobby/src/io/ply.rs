@@ -232,7 +232,8 @@ fn parse_header(data: &[u8]) -> Result<Header, MeshIoError> {
             Some("format") => {
                 if toks.len() != 3 {
                     return Err(err(format!(
-                        "expected 'format <encoding> 1.0', got '{text}'"
+                        "expected 'format <encoding> 1.0', got '{}'",
+                        show(text.as_bytes())
                     )));
                 }
                 encoding = Some(match toks[1] {
@@ -248,7 +249,8 @@ fn parse_header(data: &[u8]) -> Result<Header, MeshIoError> {
             Some("element") => {
                 if toks.len() != 3 {
                     return Err(err(format!(
-                        "expected 'element <name> <count>', got '{text}'"
+                        "expected 'element <name> <count>', got '{}'",
+                        show(text.as_bytes())
                     )));
                 }
                 let count: u64 = toks[2]
@@ -273,7 +275,8 @@ fn parse_header(data: &[u8]) -> Result<Header, MeshIoError> {
                 let prop = if toks.get(1) == Some(&"list") {
                     if toks.len() != 5 {
                         return Err(err(format!(
-                            "expected 'property list <count type> <item type> <name>', got '{text}'"
+                            "expected 'property list <count type> <item type> <name>', got '{}'",
+                            show(text.as_bytes())
                         )));
                     }
                     let count = ty(toks[2])?;
@@ -291,7 +294,8 @@ fn parse_header(data: &[u8]) -> Result<Header, MeshIoError> {
                 } else {
                     if toks.len() != 3 {
                         return Err(err(format!(
-                            "expected 'property <type> <name>', got '{text}'"
+                            "expected 'property <type> <name>', got '{}'",
+                            show(text.as_bytes())
                         )));
                     }
                     Prop {

@@ -234,7 +234,7 @@ impl RawOptions {
 /// Sizes are checked against the file length before any voxel memory is allocated.
 pub fn read_raw(path: &Path, opts: &RawOptions) -> Result<Volume, RawError> {
     let count = opts.check(path)?;
-    let file = File::open(path).map_err(|e| raw_io(path, e))?;
+    let file = crate::limits::open_regular(path).map_err(|e| raw_io(path, e))?;
     let len = file.metadata().map_err(|e| raw_io(path, e))?.len();
     let data_bytes = count as u64 * opts.dtype.size() as u64;
     let needed = opts.header_bytes.saturating_add(data_bytes);
@@ -469,6 +469,15 @@ pub(crate) fn read_vec<T: Sample, R: Read>(
     big: bool,
     cap: usize,
 ) -> Result<Vec<T>, ReadFail> {
+    let bytes = (count as u64).saturating_mul(T::SIZE as u64);
+    crate::limits::check_io(bytes, || {
+        format!(
+            "{count} values of {} byte{}",
+            T::SIZE,
+            if T::SIZE == 1 { "" } else { "s" }
+        )
+    })
+    .map_err(|error| ReadFail { error, bytes: 0 })?;
     let mut out: Vec<T> = Vec::with_capacity(cap.min(count));
     crate::mem::advise_huge_pages(out.spare_capacity_mut());
     let mut buf = vec![0u8; CHUNK.min(count.saturating_mul(T::SIZE))];
@@ -633,16 +642,9 @@ pub(crate) fn has_more<R: Read>(r: &mut R) -> io::Result<bool> {
     Ok(read_full(r, &mut b)? == 1)
 }
 
-/// At most 40 characters of `s`, for messages.
+/// At most 40 characters of `s`, control characters escaped, for messages.
 pub(crate) fn shorten(s: &str) -> String {
-    const MAX: usize = 40;
-    if s.chars().count() <= MAX {
-        s.to_string()
-    } else {
-        let mut t: String = s.chars().take(MAX).collect();
-        t.push_str("...");
-        t
-    }
+    crate::limits::escape_cut(s, 40)
 }
 
 /// How a compressed stream failed, from the decoder's I/O error.

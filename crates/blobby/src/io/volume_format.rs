@@ -73,6 +73,8 @@ pub struct VolumeFile {
     pub series_uid: Option<String>,
     /// DICOM: its Series Number, when the files give one.
     pub series_number: Option<i64>,
+    /// What was read around (a file of a DICOM folder that cannot be read), for the user.
+    pub warnings: Vec<String>,
 }
 
 /// Errors reading a volume.
@@ -151,7 +153,7 @@ pub fn detect(path: &Path) -> Result<VolumeFormat, VolumeIoError> {
     }
     // Sniff the first bytes.
     let mut head = [0u8; 348];
-    let n = std::fs::File::open(path)
+    let n = crate::limits::open_regular(path)
         .and_then(|mut f| {
             let mut n = 0;
             while n < head.len() {
@@ -198,6 +200,7 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
     let mut description = None;
     let mut frame = None;
     let (mut series_uid, mut series_number) = (None, None);
+    let mut warnings = Vec::new();
     let volume = match format {
         VolumeFormat::Nrrd => {
             let v = read_nrrd(path)?;
@@ -230,6 +233,11 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
             frame = Some(Frame::Lps);
             series_uid = Some(s.series_uid.clone());
             series_number = s.series_number;
+            warnings.extend(
+                s.unreadable_files
+                    .iter()
+                    .map(|e| format!("skipped a file that cannot be read: {e}")),
+            );
             s.volume
         }
     };
@@ -240,5 +248,6 @@ pub fn read_volume(path: &Path, opts: &VolumeReadOptions) -> Result<VolumeFile, 
         frame,
         series_uid,
         series_number,
+        warnings,
     })
 }

@@ -284,7 +284,7 @@ pub struct VtkLegacyHeader {
 
 /// Reads a legacy `.vtk` STRUCTURED_POINTS volume (see the module docs).
 pub fn read_vtk_legacy(path: &Path) -> Result<Volume, VtkError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
     let len = file.metadata().map_err(|e| io_err(path, e))?.len();
     legacy_inner(BufReader::new(file), path, Some(len))
 }
@@ -297,7 +297,7 @@ pub fn read_vtk_legacy_from<R: Read>(reader: R, name: &Path) -> Result<Volume, V
 
 /// Reads the header of a legacy `.vtk` file without its data.
 pub fn read_vtk_legacy_header(path: &Path) -> Result<VtkLegacyHeader, VtkError> {
-    let file = File::open(path).map_err(|e| io_err(path, e))?;
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
     read_legacy_header(&mut BufReader::new(file), path)
 }
 
@@ -1156,8 +1156,8 @@ fn parse_extent(path: &Path, element: &str, value: &str) -> Result<[i64; 6], Vtk
 
 /// Reads an XML `.vti` ImageData volume (see the module docs).
 pub fn read_vti(path: &Path) -> Result<Volume, VtkError> {
-    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
-    vti_from_bytes(&bytes, path)
+    let file = crate::limits::open_regular(path).map_err(|e| io_err(path, e))?;
+    read_vti_from(file, path)
 }
 
 /// Reads an XML `.vti` ImageData volume from a stream (`name` is used in error messages);

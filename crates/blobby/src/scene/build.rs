@@ -108,8 +108,22 @@ fn finite3(owner: &str, key: &str, v: Vec3) -> Result<(), Problem> {
     Ok(())
 }
 
+/// Largest size a scene accepts: squares of sizes and distances must fit 32-bit floats
+/// (about 3.4e38), with room for sums of them.
+pub(crate) const MAX_SIZE: f32 = 1e18;
+
 fn positive(owner: &str, key: &str, v: f32) -> Result<(), Problem> {
     finite(owner, key, v)?;
+    if v > MAX_SIZE {
+        return Err(Problem::new(
+            owner,
+            key,
+            format!(
+                "{key} must be at most 1e18 (its square must fit 32-bit floats), found {}",
+                fmt_f32(v)
+            ),
+        ));
+    }
     if v > 0.0 {
         Ok(())
     } else {
@@ -124,12 +138,12 @@ fn positive(owner: &str, key: &str, v: f32) -> Result<(), Problem> {
 fn positive3(owner: &str, key: &str, v: Vec3) -> Result<(), Problem> {
     finite3(owner, key, v)?;
     for (i, c) in v.to_array().into_iter().enumerate() {
-        if c <= 0.0 {
+        if c <= 0.0 || c > MAX_SIZE {
             return Err(Problem::new(
                 owner,
                 format!("{key}[{i}]"),
                 format!(
-                    "{key} must be > 0 on every axis, found {} for {}",
+                    "{key} must be > 0 and at most 1e18 on every axis, found {} for {}",
                     fmt_f32(c),
                     ["x", "y", "z"][i]
                 ),
@@ -543,6 +557,10 @@ impl Field for WithBounds {
     }
     fn range(&self, b: &Aabb) -> Interval {
         self.inner.range(b)
+    }
+    /// The bounds given may cut the surface: nothing is known outside them.
+    fn outside_lower_bound(&self, _: f32) -> f32 {
+        f32::NEG_INFINITY
     }
     fn values(&self, points: &[Vec3], out: &mut [f32]) {
         self.inner.values(points, out)

@@ -47,6 +47,7 @@
 //! the offending value, as `file:line:column: message`.
 
 mod build;
+mod elements;
 mod raw;
 
 use crate::field::{Aabb, Field, Kernel, MetaElement, MetaKind};
@@ -574,17 +575,47 @@ mod wxyz {
 }
 
 /// Reads and parses the scene file at `path` (errors name the file as `path` displays).
+///
+/// The file's size is checked against the memory budget first: parsing TOML takes about
+/// [`TOML_MEMORY_FACTOR`] times the text (large element lists belong in an `element_file`).
 pub fn load(path: &Path) -> Result<Scene, SceneError> {
-    let text = std::fs::read_to_string(path).map_err(|source| SceneError::Read {
+    use std::io::Read;
+    let read_err = |source| SceneError::Read {
         path: path.to_path_buf(),
         source,
-    })?;
-    parse(&text, &path.display().to_string())
+    };
+    let mut file = crate::limits::open_regular(path).map_err(read_err)?;
+    let len = file.metadata().map_err(read_err)?.len();
+    check_text_size(len, &path.display().to_string())?;
+    let mut text = String::new();
+    file.read_to_string(&mut text).map_err(read_err)?;
+    raw::parse(&text, &path.display().to_string(), Some(path))
 }
 
-/// Parses and validates a scene from `text`; `name` is the file name errors refer to.
+/// Memory that parsing a scene takes, in multiples of its text (measured: 50 for a list of
+/// inline tables of balls; the TOML reader keeps every token and event of the text).
+pub const TOML_MEMORY_FACTOR: u64 = 60;
+
+/// Refuses a scene text whose parsing would not fit in the memory budget.
+pub fn check_text_size(len: u64, name: &str) -> Result<(), SceneError> {
+    crate::limits::check_memory(len.saturating_mul(TOML_MEMORY_FACTOR), || {
+        format!(
+            "parsing the {} scene {name} (about {TOML_MEMORY_FACTOR} times its size; long \
+                 element lists belong in an element_file)",
+            crate::grid::human_bytes(len as f64)
+        )
+    })
+    .map_err(|e| SceneError::Read {
+        path: PathBuf::from(name),
+        source: std::io::Error::new(std::io::ErrorKind::OutOfMemory, e),
+    })
+}
+
+/// Parses and validates a scene from `text`; `name` is the file name errors refer to. An
+/// `element_file` is found in the current folder.
 pub fn parse(text: &str, name: &str) -> Result<Scene, SceneError> {
-    raw::parse(text, name)
+    check_text_size(text.len() as u64, name)?;
+    raw::parse(text, name, None)
 }
 
 impl Scene {

@@ -15,6 +15,7 @@ use serde::Deserialize;
 use serde::de::{self, IgnoredAny, SeqAccess, Visitor};
 use std::collections::HashMap;
 use std::ops::Range;
+use std::path::Path;
 use toml::Spanned;
 
 type Num = Spanned<f64>;
@@ -55,6 +56,7 @@ struct RawGroup {
     blobbiness: Option<Num>,
     cutoff: Option<Num>,
     element: Option<Spanned<Vec<Spanned<RawElement>>>>,
+    element_file: Option<Spanned<String>>,
 }
 
 #[derive(Deserialize)]
@@ -221,7 +223,7 @@ fn syntax_message(text: &str, start: usize, message: &str) -> String {
 }
 
 /// Parses and validates a scene.
-pub(super) fn parse(text: &str, name: &str) -> Result<Scene, SceneError> {
+pub(super) fn parse(text: &str, name: &str, file: Option<&Path>) -> Result<Scene, SceneError> {
     let raw: RawScene = toml::from_str(text).map_err(|e| {
         let start = e.span().map_or(0, |s| s.start);
         let (line, column) = line_col(text, start);
@@ -236,12 +238,23 @@ pub(super) fn parse(text: &str, name: &str) -> Result<Scene, SceneError> {
         name,
         text,
         spans: HashMap::new(),
+        recording: false,
+        file,
     };
     let mut scene = cx.scene(&raw)?;
     scene.source = name.to_string();
-    build::validate(&scene).map_err(|p| cx.problem(&p))?;
-    if scene.mesh.bounds.is_none() {
-        check_bounded(&scene).map_err(|p| cx.problem(&p))?;
+    let checked = build::validate(&scene).and_then(|()| {
+        if scene.mesh.bounds.is_none() {
+            check_bounded(&scene)
+        } else {
+            Ok(())
+        }
+    });
+    if let Err(p) = checked {
+        // Translate again, recording where each value is, to point at the problem.
+        cx.recording = true;
+        cx.scene(&raw)?;
+        return Err(cx.problem(&p));
     }
     Ok(scene)
 }
@@ -288,8 +301,12 @@ fn check_bounded(scene: &Scene) -> Result<(), Problem> {
 struct Cx<'a> {
     name: &'a str,
     text: &'a str,
-    /// Span of the value (or table header) at each path.
+    /// Span of the value (or table header) at each path, when `recording`.
     spans: HashMap<String, Range<usize>>,
+    recording: bool,
+    /// The scene file (element files are found next to it), `None` for text from elsewhere
+    /// (the current folder).
+    file: Option<&'a Path>,
 }
 
 impl Cx<'_> {
@@ -318,8 +335,12 @@ impl Cx<'_> {
         self.at(span, p.message.clone())
     }
 
-    fn rec(&mut self, path: String, span: Range<usize>) {
-        self.spans.insert(path, span);
+    /// Records the span of the value at a path, when spans are being recorded (only to place
+    /// a problem that validation found: a valid scene records none).
+    fn rec(&mut self, path: impl FnOnce() -> String, span: Range<usize>) {
+        if self.recording {
+            self.spans.insert(path(), span);
+        }
     }
 
     fn finite(&self, key: &str, v: &Num) -> Result<f32, SceneError> {
@@ -341,7 +362,7 @@ impl Cx<'_> {
     }
 
     fn num(&mut self, at: &str, key: &str, v: &Num) -> Result<f32, SceneError> {
-        self.rec(format!("{at}.{key}"), v.span());
+        self.rec(|| format!("{at}.{key}"), v.span());
         self.finite(key, v)
     }
 
@@ -366,7 +387,7 @@ impl Cx<'_> {
     ) -> Result<[f32; N], SceneError> {
         let mut out = [0.0; N];
         for (i, c) in a.iter().enumerate() {
-            self.rec(format!("{at}.{key}[{i}]"), c.span());
+            self.rec(|| format!("{at}.{key}[{i}]"), c.span());
             let x = *c.get_ref();
             if !x.is_finite() {
                 return Err(self.at(
@@ -380,12 +401,12 @@ impl Cx<'_> {
     }
 
     fn vec3(&mut self, at: &str, key: &str, v: &Arr3) -> Result<Vec3, SceneError> {
-        self.rec(format!("{at}.{key}"), v.span());
+        self.rec(|| format!("{at}.{key}"), v.span());
         Ok(Vec3::from_array(self.comps(at, key, v.get_ref())?))
     }
 
     fn num_or3(&mut self, at: &str, key: &str, v: &Spanned<NumOr3>) -> Result<Vec3, SceneError> {
-        self.rec(format!("{at}.{key}"), v.span());
+        self.rec(|| format!("{at}.{key}"), v.span());
         match v.get_ref() {
             NumOr3::One(x) => Ok(Vec3::splat(self.finite(key, &Spanned::new(v.span(), *x))?)),
             NumOr3::Three(a) => Ok(Vec3::from_array(self.comps(at, key, a)?)),
@@ -408,7 +429,7 @@ impl Cx<'_> {
                     .to_string(),
             )),
             (Some(q), None) => {
-                self.rec(format!("{at}.rotation"), q.span());
+                self.rec(|| format!("{at}.rotation"), q.span());
                 let [w, x, y, z] = self.comps(at, "rotation", q.get_ref())?;
                 let q2 = Quat::from_xyzw(x, y, z, w);
                 if q2.length() <= 1e-6 {
@@ -426,7 +447,7 @@ impl Cx<'_> {
                 })
             }
             (None, Some(d)) => {
-                self.rec(format!("{at}.rotation"), d.span());
+                self.rec(|| format!("{at}.rotation"), d.span());
                 let [x, y, z] = self.comps(at, "rotation_deg", d.get_ref())?;
                 Ok((Quat::from_rotation_z(z.to_radians())
                     * Quat::from_rotation_y(y.to_radians())
@@ -460,7 +481,7 @@ impl Cx<'_> {
 
     fn mesh(&mut self, m: &Spanned<RawMesh>) -> Result<MeshSettings, SceneError> {
         let at = "mesh";
-        self.rec(at.to_string(), m.span());
+        self.rec(|| at.to_string(), m.span());
         let r = m.get_ref();
         let resolution = match &r.resolution {
             Some(v) => {
@@ -488,7 +509,7 @@ impl Cx<'_> {
         let bounds = match &r.bounds {
             Some(b) => {
                 let at = "mesh.bounds";
-                self.rec(at.to_string(), b.span());
+                self.rec(|| at.to_string(), b.span());
                 Some(Bounds {
                     min: self.vec3(at, "min", &b.get_ref().min)?,
                     max: self.vec3(at, "max", &b.get_ref().max)?,
@@ -504,10 +525,10 @@ impl Cx<'_> {
     }
 
     fn group(&mut self, at: String, g: &Spanned<RawGroup>) -> Result<Group, SceneError> {
-        self.rec(at.clone(), g.span());
+        self.rec(|| at.clone(), g.span());
         let r = g.get_ref();
         let name = r.name.as_ref().map(|n| {
-            self.rec(format!("{at}.name"), n.span());
+            self.rec(|| format!("{at}.name"), n.span());
             n.get_ref().clone()
         });
         let kernel_name = match &r.kernel {
@@ -558,10 +579,21 @@ impl Cx<'_> {
         let threshold = self.opt_num(&at, "threshold", &r.threshold, 0.6)?;
         let mut elements = Vec::new();
         if let Some(list) = &r.element {
-            self.rec(format!("{at}.element"), list.span());
+            self.rec(|| format!("{at}.element"), list.span());
             elements.reserve(list.get_ref().len());
             for (j, e) in list.get_ref().iter().enumerate() {
                 elements.push(self.element(format!("{at}.element[{j}]"), e)?);
+            }
+        }
+        if let Some(f) = &r.element_file {
+            self.rec(|| format!("{at}.element_file"), f.span());
+            // Read once: the second translation that only records spans reuses nothing.
+            if !self.recording {
+                let scene_file = self.file.unwrap_or(Path::new("scene.toml"));
+                let path = crate::limits::confined_path(scene_file, f.get_ref())
+                    .map_err(|e| self.at(f.span(), format!("element_file {e}")))?;
+                let read = super::elements::read(&path).map_err(|m| self.at(f.span(), m))?;
+                elements.extend(read);
             }
         }
         Ok(Group {
@@ -573,11 +605,11 @@ impl Cx<'_> {
     }
 
     fn element(&mut self, at: String, e: &Spanned<RawElement>) -> Result<Element, SceneError> {
-        self.rec(at.clone(), e.span());
+        self.rec(|| at.clone(), e.span());
         let r = e.get_ref();
         let kind = match &r.kind {
             Some(t) => {
-                self.rec(format!("{at}.type"), t.span());
+                self.rec(|| format!("{at}.type"), t.span());
                 match t.get_ref().as_str() {
                     "ball" => ElementType::Ball,
                     "capsule" | "tube" => ElementType::Capsule,
@@ -666,7 +698,7 @@ impl Cx<'_> {
                     );
                 }
                 for key in ["center", "rotation", "size"] {
-                    self.rec(format!("{at}.{key}"), a.span());
+                    self.rec(|| format!("{at}.{key}"), a.span());
                 }
                 (
                     (pa + pb) * 0.5,
@@ -687,10 +719,10 @@ impl Cx<'_> {
     }
 
     fn node(&mut self, at: String, n: &Spanned<RawNode>) -> Result<Node, SceneError> {
-        self.rec(at.clone(), n.span());
+        self.rec(|| at.clone(), n.span());
         let r = n.get_ref();
         let tspan = r.kind.span();
-        self.rec(format!("{at}.type"), tspan.clone());
+        self.rec(|| format!("{at}.type"), tspan.clone());
         let t = r.kind.get_ref().as_str();
         let Some(&(t, allowed)) = NODE_TYPES.iter().find(|(name, _)| *name == t) else {
             let names: Vec<&str> = NODE_TYPES.iter().map(|(n, _)| *n).collect();
@@ -753,7 +785,7 @@ impl Cx<'_> {
             let Some(list) = &r.children else {
                 return Err(need(cx, "children"));
             };
-            cx.rec(format!("{at}.children"), list.span());
+            cx.rec(|| format!("{at}.children"), list.span());
             list.get_ref()
                 .iter()
                 .enumerate()
@@ -790,7 +822,7 @@ impl Cx<'_> {
             },
             "group" => match &r.group {
                 Some(g) => {
-                    self.rec(format!("{at}.group"), g.span());
+                    self.rec(|| format!("{at}.group"), g.span());
                     Shape::Group {
                         group: g.get_ref().clone(),
                     }

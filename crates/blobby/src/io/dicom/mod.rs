@@ -792,6 +792,9 @@ pub struct DicomSeries {
     pub slices: usize,
     /// Files in the directory that were skipped: not DICOM, or DICOM without pixel data.
     pub skipped_files: usize,
+    /// Files in the folder that could not be read (a broken DICOM file, no permission),
+    /// each with why: skipped, and worth a warning.
+    pub unreadable_files: Vec<String>,
     /// The slice files in volume order (k = 0 first).
     pub files: Vec<PathBuf>,
 }
@@ -830,15 +833,18 @@ macro_rules! dicom_data {
 }
 
 /// Allocates a buffer for `n` values of the type a header describes.
-fn alloc_data(h: &DicomHeader, n: usize) -> VolumeData {
-    match (h.bits_allocated, h.is_signed()) {
+fn alloc_data(path: &Path, h: &DicomHeader, n: usize) -> Result<VolumeData, DicomError> {
+    let size = u64::from(h.bits_allocated.div_ceil(8).clamp(1, 4));
+    crate::limits::check_io((n as u64).saturating_mul(size), || format!("{n} voxels"))
+        .map_err(|e| DicomError::io(path, e))?;
+    Ok(match (h.bits_allocated, h.is_signed()) {
         (8, false) => vec![0u8; n].into(),
         (8, true) => vec![0i8; n].into(),
         (16, false) => vec![0u16; n].into(),
         (16, true) => vec![0i16; n].into(),
         (_, false) => vec![0u32; n].into(),
         (_, true) => vec![0i32; n].into(),
-    }
+    })
 }
 
 /// Refuses a transfer syntax this build cannot decode.
@@ -887,7 +893,7 @@ pub fn read_dicom_slice(path: &Path) -> Result<DicomSlice, DicomError> {
     header.check_format(path)?;
     check_decodable(path, &header)?;
     let px = object::pixels(path, &obj, &header)?;
-    let mut data = alloc_data(&header, header.pixel_count());
+    let mut data = alloc_data(path, &header, header.pixel_count())?;
     dicom_data!(&mut data, v => decode_into(path, &obj, &px, &header, 0, v))?;
     Ok(DicomSlice { header, data })
 }
@@ -897,6 +903,8 @@ pub fn read_dicom_slice(path: &Path) -> Result<DicomSlice, DicomError> {
 struct Scan {
     images: Vec<(PathBuf, DicomHeader)>,
     skipped: usize,
+    /// Files of a folder that could not be read, with why (skipped, with a warning).
+    unreadable: Vec<DicomError>,
 }
 
 /// Folders are searched this deep (a PACS export nests patient, study, series).
@@ -956,12 +964,14 @@ fn files_of(path: &Path) -> Result<Vec<PathBuf>, DicomError> {
 
 /// Probes files in parallel; images are expanded into their frames. With `tolerant`, a file
 /// that fails to parse is skipped like a non-DICOM one (the siblings of a file a series is
-/// opened from: only the files of its series matter).
+/// opened from: only the files of its series matter); otherwise it is listed as unreadable
+/// (one broken or unreadable file in a folder costs no series).
 fn probe_files(files: Vec<PathBuf>, tolerant: bool) -> Result<Scan, DicomError> {
     let probed: Vec<Result<Probe, DicomError>> =
         files.par_iter().map(|p| object::probe(p)).collect();
     let mut images = Vec::new();
     let mut skipped = 0;
+    let mut unreadable = Vec::new();
     for (path, p) in files.into_iter().zip(probed) {
         match p {
             Ok(Probe::Image(h, frames)) => {
@@ -975,10 +985,14 @@ fn probe_files(files: Vec<PathBuf>, tolerant: bool) -> Result<Scan, DicomError> 
             }
             Ok(Probe::NotDicom(_) | Probe::NotImage) => skipped += 1,
             Err(_) if tolerant => skipped += 1,
-            Err(e) => return Err(e),
+            Err(e) => unreadable.push(e),
         }
     }
-    Ok(Scan { images, skipped })
+    Ok(Scan {
+        images,
+        skipped,
+        unreadable,
+    })
 }
 
 /// The image frames a path stands for: every image file below a folder (or a DICOMDIR's
@@ -987,8 +1001,11 @@ fn probe_files(files: Vec<PathBuf>, tolerant: bool) -> Result<Scan, DicomError> 
 fn scan(path: &Path) -> Result<Scan, DicomError> {
     let files = files_of(path)?;
     let single = files.len() == 1 && files[0] == path;
-    let scan = probe_files(files, false)?;
+    let mut scan = probe_files(files, false)?;
     if single {
+        if let Some(e) = scan.unreadable.pop() {
+            return Err(e);
+        }
         let Some((_, h)) = scan.images.first() else {
             return Err(match object::probe(path)? {
                 Probe::NotDicom(reason) => DicomError::NotDicom {
@@ -1014,6 +1031,10 @@ fn scan(path: &Path) -> Result<Scan, DicomError> {
         }
     }
     if scan.images.is_empty() {
+        // Nothing else to read: the reason a file failed is the most useful message.
+        if let Some(e) = scan.unreadable.into_iter().next() {
+            return Err(e);
+        }
         return Err(DicomError::NoDicomFiles {
             dir: path.to_path_buf(),
             skipped: scan.skipped,
@@ -1453,7 +1474,7 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
         })?;
     // Every file was checked to hold its slice's pixel bytes, so this allocation is backed
     // by data on disk.
-    let mut data = alloc_data(h0, total);
+    let mut data = alloc_data(dir, h0, total)?;
     fill_slices(&mut data, per_slice, &ordered)?;
     // MONOCHROME1 shows high values dark: inverted, the same level means the same tissue as
     // in MONOCHROME2 images.
@@ -1489,6 +1510,7 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
         series_number: h0.series_number,
         slices: nz,
         skipped_files: scan.skipped,
+        unreadable_files: scan.unreadable.iter().map(|e| e.to_string()).collect(),
         files: ordered.iter().map(|(p, _)| p.to_path_buf()).collect(),
         volume,
     })

@@ -2,7 +2,6 @@
 //! compressed pixel data): the header values blobby uses, the frames of a file with their
 //! positions, and the samples of a frame in the stored type.
 
-use std::fs::File;
 use std::io::{BufReader, Read};
 use std::path::Path;
 
@@ -52,7 +51,7 @@ const EXPLICIT_LE: &str = "1.2.840.10008.1.2.1";
 /// set starting with a group 0x0008 element, or not DICOM.
 fn start(path: &Path) -> Result<Result<Start, &'static str>, DicomError> {
     let mut head = Vec::with_capacity(132);
-    File::open(path)
+    crate::limits::open_regular(path)
         .and_then(|f| f.take(132).read_to_end(&mut head))
         .map_err(|e| DicomError::io(path, e))?;
     if head.len() >= 132 && &head[128..132] == b"DICM" || head.starts_with(b"DICM") {
@@ -109,6 +108,11 @@ fn check_size(path: &Path, h: &DicomHeader, frames: u32) -> Result<(), DicomErro
         .map_err(|e| DicomError::io(path, e))?
         .len();
     let needed = h.frame_bytes().saturating_mul(u64::from(frames));
+    // The file is held in memory while its frames are decoded.
+    crate::limits::check_io(needed.saturating_add(len), || {
+        format!("{frames} frame(s) of {}x{} pixels", h.columns, h.rows)
+    })
+    .map_err(|e| DicomError::io(path, e))?;
     let packed = h.transfer_syntax.is_compressed()
         || h.transfer_syntax == TransferSyntax::DeflatedExplicitVrLittleEndian;
     if packed {
@@ -166,7 +170,7 @@ pub(super) fn open(
             let ts = TransferSyntaxRegistry
                 .get(ts_uid)
                 .ok_or_else(|| read_error(path, Msg("no transfer syntax")))?;
-            let file = File::open(path).map_err(|e| DicomError::io(path, e))?;
+            let file = crate::limits::open_regular(path).map_err(|e| DicomError::io(path, e))?;
             let obj = match InMemDicomObject::read_dataset_with_ts(BufReader::new(file), ts) {
                 Ok(o) => o,
                 // Recognised by two bytes only: a file that does not parse is not DICOM.
@@ -189,7 +193,7 @@ pub(super) fn open(
 /// decoder here knows: the error then names the syntax.
 fn unknown_syntax(path: &Path) -> Option<DicomError> {
     let mut head = Vec::new();
-    File::open(path)
+    crate::limits::open_regular(path)
         .ok()?
         .take(64 * 1024)
         .read_to_end(&mut head)
