@@ -659,19 +659,37 @@ fn a_broken_file_in_a_dicom_folder_is_skipped_with_a_warning() {
     broken.extend_from_slice(b"DICM\x02\x00\x10\x00UI\xff\xff garbage");
     write(&series, "broken.dcm", &broken);
     let out = d.join("head.ply");
-    let o = blobby(&[
-        "mesh",
-        "--volume",
-        s(&series),
-        "--iso",
-        "300",
-        "-o",
-        s(&out),
-    ]);
-    expect(
-        &o,
-        0,
-        &["warning: skipped a file that cannot be read", "broken.dcm"],
-    );
+    let mesh = || {
+        blobby(&[
+            "mesh",
+            "--volume",
+            s(&series),
+            "--iso",
+            "300",
+            "-o",
+            s(&out),
+        ])
+    };
+    let warned = ["warning: skipped a file that cannot be read", "broken.dcm"];
+    expect(&mesh(), 0, &warned);
     assert!(out.exists());
+    // A link to a slice of another series outside the folder is not followed (with it, the
+    // folder would hold two series).
+    #[cfg(unix)]
+    {
+        let other = d.join("other");
+        std::fs::create_dir(&other).unwrap();
+        let files = blobby::io::dicom::write_dicom_series(
+            &other,
+            &vol,
+            "1.2.3.5",
+            "elsewhere",
+            blobby::io::dicom::TransferSyntax::ExplicitVrLittleEndian,
+        )
+        .unwrap();
+        std::os::unix::fs::symlink(&files[0], series.join("link.dcm")).unwrap();
+        expect(&mesh(), 0, &warned);
+        let o = blobby(&["info", s(&series), "--allow-outside-data"]);
+        assert!(stdout(&o).contains("2 DICOM series"), "{}", stdout(&o));
+    }
 }

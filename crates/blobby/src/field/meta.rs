@@ -443,15 +443,18 @@ pub struct MetaGroupField {
     kernel: Kernel,
     threshold: f32,
     prep: Vec<Prepared>,
-    grid: Option<CullGrid>,
+    /// Made on first use: a scene's bounds are checked before it is meshed, and need none.
+    grid: std::sync::OnceLock<Option<CullGrid>>,
     bounds: Aabb,
 }
 
 impl MetaGroupField {
     fn new(g: &MetaGroup) -> Self {
+        use rayon::prelude::*;
         let prep: Vec<Prepared> = g
             .elements
-            .iter()
+            .par_iter()
+            .with_min_len(4096)
             .map(|e| {
                 let rot = Mat3::from_quat(e.rotation.normalize());
                 let core = Aabb::centered(Vec3::ZERO, e.core_half()).transformed(rot, e.center);
@@ -479,14 +482,20 @@ impl MetaGroupField {
             .iter()
             .filter(|p| p.s > 0.0)
             .fold(Aabb::EMPTY, |a, p| a.union(&p.support));
-        let grid = CullGrid::build(&prep);
         Self {
             kernel: g.kernel,
             threshold: g.threshold,
             prep,
-            grid,
+            grid: std::sync::OnceLock::new(),
             bounds,
         }
+    }
+
+    /// The culling grid (made on first use).
+    fn grid(&self) -> Option<&CullGrid> {
+        self.grid
+            .get_or_init(|| CullGrid::build(&self.prep))
+            .as_ref()
     }
 
     /// Number of elements.
@@ -503,7 +512,7 @@ impl MetaGroupField {
     /// `threshold - density`).
     pub fn density(&self, p: Vec3) -> f32 {
         let mut sum = 0.0;
-        match &self.grid {
+        match self.grid() {
             Some(g) => {
                 for &i in g.point(p) {
                     sum += self.prep[i as usize].contribution(&self.kernel, p);
@@ -618,7 +627,7 @@ impl Field for MetaGroupField {
     fn gradient(&self, p: Vec3) -> Vec3 {
         let mut g = Vec3::ZERO;
         let mut add = |e: &Prepared| g -= e.contribution_gradient(&self.kernel, p);
-        match &self.grid {
+        match self.grid() {
             Some(grid) => grid
                 .point(p)
                 .iter()
@@ -645,7 +654,7 @@ impl Field for MetaGroupField {
             lo += r.lo;
             hi += r.hi;
         };
-        match &self.grid {
+        match self.grid() {
             Some(grid) => GATHER.with(|s| {
                 let mut s = s.borrow_mut();
                 grid.gather(b, &self.prep, &mut s);
@@ -663,7 +672,7 @@ impl Field for MetaGroupField {
     }
 
     fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
-        match &self.grid {
+        match self.grid() {
             Some(grid) => GATHER.with(|s| {
                 let mut s = s.borrow_mut();
                 grid.gather(region, &self.prep, &mut s);
@@ -677,7 +686,7 @@ impl Field for MetaGroupField {
     }
 
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
-        match &self.grid {
+        match self.grid() {
             Some(grid) => GATHER.with(|s| {
                 let mut s = s.borrow_mut();
                 grid.gather(region, &self.prep, &mut s);

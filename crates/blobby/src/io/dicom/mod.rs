@@ -911,8 +911,19 @@ struct Scan {
 const MAX_DEPTH: usize = 16;
 
 /// The regular files below `dir`, sorted, in sub-folders too (symbolic links to files are
-/// followed, links to folders are not, so no loop is possible).
+/// followed when they lead to a file below `dir`, or anywhere with
+/// [`crate::limits::allow_outside_data`]; links to folders are not, so no loop is possible).
 fn collect_files(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(), DicomError> {
+    let top = dir.canonicalize().unwrap_or_else(|_| dir.to_path_buf());
+    collect_below(&top, dir, depth, out)
+}
+
+fn collect_below(
+    top: &Path,
+    dir: &Path,
+    depth: usize,
+    out: &mut Vec<PathBuf>,
+) -> Result<(), DicomError> {
     let mut entries = Vec::new();
     for entry in std::fs::read_dir(dir).map_err(|e| DicomError::io(dir, e))? {
         let entry = entry.map_err(|e| DicomError::io(dir, e))?;
@@ -924,11 +935,15 @@ fn collect_files(dir: &Path, depth: usize, out: &mut Vec<PathBuf>) -> Result<(),
             .map(|m| (m.file_type().is_symlink(), m.is_dir()))
             .unwrap_or((false, false));
         match is_link_or_dir {
-            (false, true) if depth < MAX_DEPTH => collect_files(&path, depth + 1, out)?,
+            (false, true) if depth < MAX_DEPTH => collect_below(top, &path, depth + 1, out)?,
             (false, true) => {}
-            _ => {
-                // Follows symbolic links to files; broken links and special files are skipped.
-                if std::fs::metadata(&path).is_ok_and(|m| m.is_file()) {
+            (link, _) => {
+                // Follows symbolic links to files within the folder; broken links, links out
+                // and special files are skipped.
+                let within = !link
+                    || crate::limits::allow_outside_data()
+                    || path.canonicalize().is_ok_and(|c| c.starts_with(top));
+                if within && std::fs::metadata(&path).is_ok_and(|m| m.is_file()) {
                     out.push(path);
                 }
             }
