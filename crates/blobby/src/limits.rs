@@ -264,7 +264,16 @@ pub fn open_regular(path: &Path) -> std::io::Result<std::fs::File> {
     if let Some(k) = kind(&meta) {
         return Err(not_regular(k));
     }
-    let file = std::fs::File::open(path)?;
+    // Without waiting: a FIFO swapped in after the check opens at once and is refused below
+    // (the flag changes nothing for regular files).
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(libc::O_NONBLOCK);
+    }
+    let file = options.open(path)?;
     // The path may have been swapped between the check and the open.
     if let Some(k) = kind(&file.metadata()?) {
         return Err(not_regular(k));

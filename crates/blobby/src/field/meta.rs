@@ -493,9 +493,13 @@ impl MetaGroupField {
 
     /// The culling grid (made on first use).
     fn grid(&self) -> Option<&CullGrid> {
-        self.grid
-            .get_or_init(|| CullGrid::build(&self.prep))
-            .as_ref()
+        // Built outside the lock (a rayon worker must never wait in `get_or_init` on work it
+        // may be running itself); a second thread may build the same grid, one is kept.
+        if let Some(g) = self.grid.get() {
+            return g.as_ref();
+        }
+        let _ = self.grid.set(CullGrid::build(&self.prep));
+        self.grid.get().and_then(Option::as_ref)
     }
 
     /// Number of elements.

@@ -238,9 +238,16 @@ impl Field for Csg {
         };
         match self.op {
             CsgOp::Union => all(),
-            CsgOp::SmoothUnion(k) => (all() - 0.25 * k).max(0.0),
+            // Each step of the fold lies at most k/4 below the minimum.
+            CsgOp::SmoothUnion(k) => all() - (self.children.len() - 1) as f32 * 0.25 * k,
             CsgOp::Difference | CsgOp::SmoothDifference(_) => first(),
-            CsgOp::Intersection | CsgOp::SmoothIntersection(_) => 0.0,
+            // Outside the common box means outside some child's, by an unknown distance; the
+            // maximum is at least that child's value there.
+            CsgOp::Intersection | CsgOp::SmoothIntersection(_) => self
+                .children
+                .iter()
+                .map(|c| c.outside_lower_bound(0.0))
+                .fold(f32::INFINITY, f32::min),
         }
     }
     fn range(&self, b: &Aabb) -> Interval {

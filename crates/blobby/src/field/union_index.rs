@@ -78,7 +78,7 @@ fn survivors(kids: &Kids<'_>, list: &[u32], cell: &Aabb) -> Vec<u32> {
     for k in 0..list.len() {
         if ranges[k].is_none() {
             let f = &kids.fields[list[k] as usize];
-            if !at_least(f.outside_lower_bound(dist[k]), m) {
+            if !(m.is_finite() && at_least(f.outside_lower_bound(dist[k]), m)) {
                 ranges[k] = Some(f.range(cell));
             }
         }
@@ -120,18 +120,25 @@ impl Node {
     }
 
     fn octants(&self, kids: &Kids<'_>, cell: &Aabb) -> &[Node; 8] {
-        self.split.get_or_init(|| {
-            let nodes: Vec<Node> = (0..8)
-                .into_par_iter()
-                .map(|o| {
-                    Node::new(
-                        survivors(kids, &self.list, &octant(cell, o)),
-                        self.depth + 1,
-                    )
-                })
-                .collect();
-            Box::new(nodes.try_into().unwrap_or_else(|_| unreachable!()))
-        })
+        // Made outside the lock: a rayon worker waiting in a `get_or_init` could take on
+        // work that reaches the same cell and wait on itself. Two threads may make the same
+        // octants; they are the same (deterministic), and one is kept.
+        if let Some(s) = self.split.get() {
+            return s;
+        }
+        let nodes: Vec<Node> = (0..8)
+            .into_par_iter()
+            .map(|o| {
+                Node::new(
+                    survivors(kids, &self.list, &octant(cell, o)),
+                    self.depth + 1,
+                )
+            })
+            .collect();
+        let _ = self.split.set(Box::new(
+            nodes.try_into().unwrap_or_else(|_| unreachable!()),
+        ));
+        self.split.get().expect("set above")
     }
 }
 
@@ -152,6 +159,9 @@ impl UnionIndex {
             return None;
         }
         let pad = all.size().max_element() * 0.25 + 1e-3;
+        if !all.expand(pad).is_finite() {
+            return None;
+        }
         Some(UnionIndex {
             root_cell: all.expand(pad),
             bounds,
@@ -178,10 +188,15 @@ impl UnionIndex {
             fields: children,
             bounds: &self.bounds,
         };
-        let root = self.root.get_or_init(|| {
-            let all: Vec<u32> = (0..children.len() as u32).collect();
-            Node::new(survivors(&kids, &all, rc), 0)
-        });
+        let root = match self.root.get() {
+            Some(r) => r,
+            None => {
+                // Outside the lock, as in `Node::octants`.
+                let all: Vec<u32> = (0..children.len() as u32).collect();
+                let _ = self.root.set(Node::new(survivors(&kids, &all, rc), 0));
+                self.root.get().expect("set above")
+            }
+        };
         // Down one path while the region lies in one octant (a point: to a leaf).
         let (mut node, mut cell) = (root, *rc);
         let size = region.size().max_element();
@@ -204,6 +219,9 @@ impl UnionIndex {
         }
         let mut out = Vec::new();
         collect(&kids, node, &cell, region, size, &mut out);
+        if out.is_empty() {
+            return None; // no cell met the region (rounding): every child
+        }
         out.sort_unstable();
         out.dedup();
         Some(f(&out))
@@ -233,7 +251,7 @@ fn collect(
 #[cfg(test)]
 mod tests {
     use crate::extract::{ExtractOptions, extract};
-    use crate::field::{BoxedField, Csg, CsgOp, Field, Transformed, meta};
+    use crate::field::{Aabb, BoxedField, Csg, CsgOp, Field, Transformed, meta};
     use crate::grid::{Grid3, Resolution};
     use crate::sample::FieldSource;
     use glam::{Quat, Vec3};
@@ -279,20 +297,112 @@ mod tests {
             .collect()
     }
 
+    /// Spheres, and a smooth union of three metaball groups (threshold 0.5, k = 1: far from
+    /// its elements it is 0.5, 0.25, then 0.109 down the fold), whose outside bound must
+    /// allow for every step of the fold.
+    fn mixed(n: usize, seed: u64) -> Vec<BoxedField> {
+        // Small spheres just outside the smooth union's bounds ([-2.5, 5.5] x [-2.5, 2.5]^2).
+        let mut s = seed;
+        let mut v: Vec<BoxedField> = (0..n - 1)
+            .map(|_| {
+                let c = Vec3::new(
+                    rng(&mut s) * 8.0 - 2.5,
+                    2.9 + rng(&mut s) * 0.3,
+                    rng(&mut s) * 5.0 - 2.5,
+                );
+                let f: BoxedField = Box::new(Transformed::new(
+                    Box::new(crate::field::Sdf::Sphere { radius: 0.3 }),
+                    c,
+                    Quat::IDENTITY,
+                    Vec3::ONE,
+                ));
+                f
+            })
+            .collect();
+        let blobs: Vec<BoxedField> = (0..3)
+            .map(|i| {
+                let mut g = MetaGroup::new(meta::Kernel::Blender, 0.5);
+                g.push(MetaElement::ball(Vec3::new(i as f32 * 1.5, 0.0, 0.0), 1.5));
+                let g: BoxedField = Box::new(g.build());
+                g
+            })
+            .collect();
+        v.push(Box::new(Csg::new(CsgOp::SmoothUnion(1.0), blobs)));
+        v
+    }
+
+    /// `outside_lower_bound` is a lower bound of the value at points outside the bounds, for
+    /// every kind of field (to within rounding), the smooth union's included.
+    #[test]
+    fn outside_bounds_hold() {
+        let mut fields: Vec<(&str, BoxedField)> = Vec::new();
+        let mut blobs = mixed(3, 1);
+        let smooth = blobs.pop().unwrap();
+        fields.push(("smooth union of groups", smooth));
+        fields.push(("sphere", spheres(1, 3).pop().unwrap()));
+        fields.push(("group", groups(1, 4).pop().unwrap()));
+        fields.push(("union", Box::new(Csg::new(CsgOp::Union, spheres(40, 5)))));
+        fields.push((
+            "intersection",
+            Box::new(Csg::new(CsgOp::Intersection, spheres(2, 6))),
+        ));
+        fields.push((
+            "smooth intersection of groups",
+            Box::new(Csg::new(
+                CsgOp::SmoothIntersection(1.0),
+                mixed(3, 1)
+                    .into_iter()
+                    .skip(2)
+                    .chain(groups(2, 8))
+                    .collect(),
+            )),
+        ));
+        fields.push((
+            "difference",
+            Box::new(Csg::new(CsgOp::Difference, spheres(3, 7))),
+        ));
+        let mut s = 5;
+        for (name, f) in &fields {
+            let b = f.bounds();
+            for _ in 0..3000 {
+                let p = b.center()
+                    + (Vec3::new(rng(&mut s), rng(&mut s), rng(&mut s)) - 0.5) * (b.size() + 12.0);
+                let d = b.min_distance(&Aabb::new(p, p));
+                if d > 0.0 {
+                    let (v, lo) = (f.value(p), f.outside_lower_bound(d));
+                    assert!(
+                        v >= lo - 1e-5 * (1.0 + lo.abs()),
+                        "{name}: value {v} < bound {lo} at {p}, {d} out"
+                    );
+                }
+            }
+        }
+    }
+
     /// The indexed union gives the same values and gradients at any point, and the same mesh
     /// to the byte, as the fold over every child.
     #[test]
     fn the_index_changes_no_value_and_no_mesh() {
         for (name, make) in [
-            ("spheres", spheres as fn(usize, u64) -> Vec<BoxedField>),
+            ("mixed", mixed as fn(usize, u64) -> Vec<BoxedField>),
+            ("spheres", spheres),
             ("groups", groups),
         ] {
             let fast = Csg::new(CsgOp::Union, make(400, 7));
             let slow = Csg::unindexed(CsgOp::Union, make(400, 7));
             assert!(fast.index.is_some(), "{name}");
             let mut s = 99;
-            for _ in 0..2000 {
-                let p = Vec3::new(rng(&mut s), rng(&mut s), rng(&mut s)) * 26.0 - 13.0;
+            for i in 0..4000 {
+                let p = if i % 2 == 0 {
+                    Vec3::new(rng(&mut s), rng(&mut s), rng(&mut s)) * 26.0 - 13.0
+                } else {
+                    // Near the shell of small spheres of `mixed`.
+                    Vec3::new(
+                        rng(&mut s) * 9.0 - 3.0,
+                        2.5 + rng(&mut s) * 1.2,
+                        rng(&mut s) * 6.0 - 3.0,
+                    )
+                };
                 assert_eq!(
                     fast.value(p).to_bits(),
                     slow.value(p).to_bits(),
