@@ -103,6 +103,14 @@ fn a_gzip_bomb_is_refused_by_the_budget_not_an_abort() {
 }
 
 #[test]
+fn a_dicom_length_past_the_end_of_the_file_is_refused_before_it_is_allocated() {
+    // 104 bytes declaring a 1.7 GB value: dicom-rs filled a buffer of that size (1.7 GB of
+    // memory) before finding the file short. Found by fuzz/run.sh with its memory limit.
+    let o = blobby(&["info", &corpus("dicom_huge_length.dcm")]);
+    expect(&o, 2, &["does not walk as a data set"]);
+}
+
+#[test]
 fn glb_instancing_is_counted_before_it_is_expanded() {
     let f = corpus("gltf_instances.glb");
     let o = blobby(&["info", &f, "--max-memory", "64M"]);

@@ -1416,7 +1416,20 @@ fn series_geometry(
 /// series must have at least 2 slices with the same size, format, orientation, pixel spacing
 /// and rescale, evenly spaced along the slice normal. See the module docs for the frame.
 pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries, DicomError> {
-    let scan = scan(dir)?;
+    let mut scan = scan(dir)?;
+    let unreadable: Vec<String> = scan.unreadable.iter().map(|e| e.to_string()).collect();
+    let first_unreadable = scan.unreadable.drain(..).next();
+    // A series that cannot be made while a file could not be read (a missing slice, most
+    // likely that file): the file's own error says more.
+    assemble_series(dir, opts, scan, unreadable).map_err(|e| first_unreadable.unwrap_or(e))
+}
+
+fn assemble_series(
+    dir: &Path,
+    opts: &DicomOptions,
+    scan: Scan,
+    unreadable_files: Vec<String>,
+) -> Result<DicomSeries, DicomError> {
     let groups = group_series(&scan.images);
     let group = match (&opts.series, groups.len()) {
         (None, 1) => &groups[0],
@@ -1525,7 +1538,7 @@ pub fn read_dicom_series(dir: &Path, opts: &DicomOptions) -> Result<DicomSeries,
         series_number: h0.series_number,
         slices: nz,
         skipped_files: scan.skipped,
-        unreadable_files: scan.unreadable.iter().map(|e| e.to_string()).collect(),
+        unreadable_files,
         files: ordered.iter().map(|(p, _)| p.to_path_buf()).collect(),
         volume,
     })

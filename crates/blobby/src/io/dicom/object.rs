@@ -76,6 +76,157 @@ fn start(path: &Path) -> Result<Result<Start, &'static str>, DicomError> {
     ))
 }
 
+/// Walks the element headers of the data set (and the file meta group) and checks that no
+/// defined length goes past the end of the file, before dicom-rs reads it: dicom-rs fills a
+/// buffer of the declared length first, so a 104-byte file declaring a 1.7 GB value took
+/// 1.7 GB. Sequences and items are walked into; the walk stops, leaving the rest to dicom-rs,
+/// where it cannot follow (a deflated data set, an unknown VR, a UN of undefined length).
+fn check_lengths(path: &Path, start: &Start) -> Result<(), String> {
+    use std::io::{Seek, SeekFrom};
+    let file = crate::limits::open_regular(path).map_err(|e| e.to_string())?;
+    let len = file.metadata().map_err(|e| e.to_string())?.len();
+    let mut r = BufReader::new(file);
+    let mut head = [0u8; 132];
+    let got = r.read(&mut head).map_err(|e| e.to_string())?;
+    let (mut pos, mut explicit, mut big, mut meta) = match start {
+        Start::Part10 if got >= 132 && &head[128..132] == b"DICM" => (132u64, true, false, true),
+        Start::Part10 => (4, true, false, true),
+        Start::Bare(ts) => (0, *ts != IMPLICIT_LE, false, false),
+    };
+    r.seek(SeekFrom::Start(pos)).map_err(|e| e.to_string())?;
+    let mut syntax = Vec::new();
+    let mut buf = [0u8; 12];
+    const LONG: [&[u8; 2]; 13] = [
+        b"OB", b"OD", b"OF", b"OL", b"OV", b"OW", b"SQ", b"SV", b"UC", b"UN", b"UR", b"UT", b"UV",
+    ];
+    // A bare data set is recognised by two bytes only, so it must also walk as one: tags in
+    // ascending order (up to the first sequence) and elements that end where the file does.
+    let bare = matches!(start, Start::Bare(_));
+    let (mut last_tag, mut nested) = (0u32, false);
+    while pos + 8 <= len {
+        let rd = |r: &mut BufReader<std::fs::File>, b: &mut [u8]| {
+            r.read_exact(b).map_err(|e| e.to_string())
+        };
+        rd(&mut r, &mut buf[..4])?;
+        let u16_at = |b: &[u8], i: usize, big: bool| {
+            let w = [b[i], b[i + 1]];
+            if big {
+                u16::from_be_bytes(w)
+            } else {
+                u16::from_le_bytes(w)
+            }
+        };
+        let mut group = u16_at(&buf, 0, big && !meta);
+        if meta && group != 0x0002 {
+            // The data set starts: its transfer syntax says how it is written.
+            meta = false;
+            let ts = String::from_utf8_lossy(&syntax);
+            let ts = ts.trim_end_matches(['\0', ' ']);
+            match ts {
+                "1.2.840.10008.1.2" => explicit = false,
+                "1.2.840.10008.1.2.2" => big = true,
+                "1.2.840.10008.1.2.1.99" => return Ok(()),
+                _ => {}
+            }
+            group = u16_at(&buf, 0, big);
+        }
+        let b = big && !meta;
+        let element = u16_at(&buf, 2, b);
+        let tag = u32::from(group) << 16 | u32::from(element);
+        if bare && !nested {
+            if tag < last_tag {
+                return Err(format!(
+                    "element ({group:04X},{element:04X}) comes after a later tag"
+                ));
+            }
+            last_tag = tag;
+        }
+        let u32_at = |x: &[u8]| {
+            let w = [x[0], x[1], x[2], x[3]];
+            if b {
+                u32::from_be_bytes(w)
+            } else {
+                u32::from_le_bytes(w)
+            }
+        };
+        pos += 4;
+        let (length, sequence) = if group == 0xFFFE {
+            rd(&mut r, &mut buf[4..8])?;
+            pos += 4;
+            // An item is walked into; delimiters have no value.
+            (u32_at(&buf[4..8]), true)
+        } else if explicit || meta {
+            rd(&mut r, &mut buf[4..6])?;
+            let vr = [buf[4], buf[5]];
+            if !vr.iter().all(u8::is_ascii_uppercase) {
+                return if bare {
+                    Err("a value representation that is not two letters".into())
+                } else {
+                    Ok(())
+                };
+            }
+            if LONG.contains(&&vr) {
+                rd(&mut r, &mut buf[6..12])?;
+                pos += 8;
+                let l = u32_at(&buf[8..12]);
+                if &vr == b"UN" && l == u32::MAX {
+                    return Ok(());
+                }
+                (l, &vr == b"SQ")
+            } else {
+                rd(&mut r, &mut buf[6..8])?;
+                pos += 4;
+                (u32::from(u16_at(&buf, 6, b)), false)
+            }
+        } else {
+            rd(&mut r, &mut buf[4..8])?;
+            pos += 4;
+            let l = u32_at(&buf[4..8]);
+            // Implicit VR: a value that starts with an item tag is a sequence.
+            let mut peek = [0u8; 4];
+            let is_seq = l != u32::MAX && u64::from(l) >= 8 && r.read_exact(&mut peek).is_ok() && {
+                r.seek_relative(-4).map_err(|e| e.to_string())?;
+                u32_at(&peek) == 0xE000_FFFE || peek == [0xFE, 0xFF, 0x00, 0xE0]
+            };
+            (l, is_seq)
+        };
+        if length == u32::MAX {
+            nested = true;
+            continue; // undefined: its contents follow
+        }
+        nested |= sequence;
+        let left = len - pos.min(len);
+        if u64::from(length) > left && (group, element) == (0x7FE0, 0x0010) {
+            return Err(format!(
+                "pixel data is truncated: (7FE0,0010) declares {length} bytes, but only {left} \
+                 remain in the file"
+            ));
+        }
+        if u64::from(length) > left {
+            return Err(format!(
+                "element ({group:04X},{element:04X}) declares {length} bytes, but only {left} \
+                 remain in the file"
+            ));
+        }
+        if meta && group == 0x0002 && element == 0x0010 && length <= 64 {
+            syntax = vec![0u8; length as usize];
+            rd(&mut r, &mut syntax)?;
+            pos += u64::from(length);
+        } else if !sequence {
+            r.seek_relative(i64::from(length))
+                .map_err(|e| e.to_string())?;
+            pos += u64::from(length);
+        }
+    }
+    if bare && pos != len {
+        return Err(format!(
+            "{} bytes after the last element",
+            len.saturating_sub(pos)
+        ));
+    }
+    Ok(())
+}
+
 /// A read error of dicom-rs as blobby's error for `path`, with its causes.
 fn read_error(path: &Path, e: impl std::error::Error) -> DicomError {
     let mut message = e.to_string();
@@ -156,6 +307,22 @@ pub(super) fn open(
         Ok(s) => s,
         Err(reason) => return Ok(Err(reason)),
     };
+    if let Err(message) = check_lengths(path, &start) {
+        return match start {
+            // Recognised by two bytes only: what does not walk as a data set is not DICOM.
+            Start::Bare(_) => {
+                let _ = message;
+                Ok(Err(
+                    "no DICM magic at byte 128, and what follows does not walk as a data set \
+                     (an element's length, order or end is wrong)",
+                ))
+            }
+            Start::Part10 => Err(DicomError::Read {
+                path: path.to_path_buf(),
+                message,
+            }),
+        };
+    }
     match start {
         Start::Part10 => {
             let mut o = OpenFileOptions::new();

@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Writes the hostile-input corpus of this folder (standard library only).
 
-Each file is one attack or one careless input of issue 21; `crates/blobby-cli/tests/hostile.rs`
+Each file is one attack or one careless input of issue 21 (`dicom_huge_length.dcm`, a
+fuzzer's find, is kept as it was found, not written here); `crates/blobby-cli/tests/hostile.rs`
 says what blobby must do with each (exit status and message), and `fuzz/run.sh` seeds its
 corpora with them. Run from anywhere: `python3 crates/blobby/tests/data/hostile/make.py`.
 """
