@@ -570,34 +570,16 @@ fn far_from_the_origin_is_refused_not_collapsed() {
 #[test]
 fn values_that_pass_validation_mesh() {
     let d = tmpdir("values");
+    // A closed surface from the corpus volume `f` at level `iso`.
+    let closed = |f: &str, iso: &str| {
+        let m = mesh_of(&["mesh", "--volume", &corpus(f), "--iso", iso], &d, "v.ply");
+        let r = blobby::mesh::validate(&m);
+        assert!(r.is_closed_manifold() && r.triangle_count > 50, "{f}: {r}");
+    };
     // float32 values of +-3e38: the surface between them, closed.
-    let m = mesh_of(
-        &[
-            "mesh",
-            "--volume",
-            &corpus("huge_values.nrrd"),
-            "--iso",
-            "0",
-        ],
-        &d,
-        "h.ply",
-    );
-    let r = blobby::mesh::validate(&m);
-    assert!(r.is_closed_manifold() && r.triangle_count > 50, "{r}");
+    closed("huge_values.nrrd", "0");
     // float64 values within 1e-13 of the level 1: the same surface as the values themselves.
-    let m = mesh_of(
-        &[
-            "mesh",
-            "--volume",
-            &corpus("float64_last_bits.nrrd"),
-            "--iso",
-            "1",
-        ],
-        &d,
-        "f.ply",
-    );
-    let r = blobby::mesh::validate(&m);
-    assert!(r.is_closed_manifold() && r.triangle_count > 50, "{r}");
+    closed("float64_last_bits.nrrd", "1");
     // A radius whose square overflows f32 is refused with the reason.
     let o = blobby(&[
         "mesh",

@@ -441,7 +441,9 @@ pub fn read_npy_table(path: &Path) -> Result<(Vec<f64>, usize), NpyError> {
     let mut r = io::BufReader::new(file);
     let h = read_header_dims(&mut r, path, 2)?;
     let (rows, cols) = (h.shape[0], h.shape[1]);
-    let count = rows.checked_mul(cols).filter(|&c| c <= raw_max_values());
+    let count = rows
+        .checked_mul(cols)
+        .filter(|&c| c <= crate::io::raw::MAX_VOXELS);
     let needed = count.map(|c| c.saturating_mul(h.scalar_type.size() as u64));
     let Some((count, needed)) = count.zip(needed) else {
         return Err(header_err(
@@ -478,10 +480,6 @@ pub fn read_npy_table(path: &Path) -> Result<(Vec<f64>, usize), NpyError> {
         }
     }
     Ok((out, cols))
-}
-
-fn raw_max_values() -> u64 {
-    crate::io::raw::MAX_VOXELS
 }
 
 /// The frame of a C-order array read as it is stored: storage axis 0 (fastest) is array axis
@@ -603,23 +601,18 @@ fn read_header_dims<R: Read>(r: &mut R, path: &Path, ndim: usize) -> Result<NpyH
     let shape = match get("shape")? {
         PyValue::Tuple(v) if v.len() == 3 && ndim == 3 => [v[0], v[1], v[2]],
         PyValue::Tuple(v) if v.len() == 2 && ndim == 2 => [v[0], v[1], 1],
-        PyValue::Tuple(v) if ndim == 2 => {
-            return Err(NpyError::Unsupported {
-                path: path.to_path_buf(),
-                what: format!(
-                    "the array has {} dimensions (shape {}); a table of elements has 2 (rows, columns)",
-                    v.len(),
-                    PyValue::Tuple(v.clone()).describe()
-                ),
-            });
-        }
         PyValue::Tuple(v) => {
             return Err(NpyError::Unsupported {
                 path: path.to_path_buf(),
                 what: format!(
-                    "the array has {} dimensions (shape {}); only 3-dimensional arrays are volumes",
+                    "the array has {} dimensions (shape {}); {}",
                     v.len(),
-                    PyValue::Tuple(v.clone()).describe()
+                    PyValue::Tuple(v.clone()).describe(),
+                    if ndim == 2 {
+                        "a table of elements has 2 (rows, columns)"
+                    } else {
+                        "only 3-dimensional arrays are volumes"
+                    }
                 ),
             });
         }
