@@ -8,6 +8,7 @@ groups.toml      10,000 metaball groups of two balls (resolution 200)
 spheres10k.toml  a union of 10,000 SDF spheres (resolution 128)
 spheres100k.toml a union of 100,000 SDF spheres (resolution 128)
 toml200k.toml    200,000 balls as TOML inline tables
+tables200k.toml  200,000 balls as [[group.element]] tables
 csv1m.toml       1,000,000 balls from balls1m.csv
 npy1m.toml       1,000,000 balls from balls1m.npy (float32, shape (1000000, 4))
 """
@@ -48,6 +49,12 @@ def main():
             f.write("  { center = [%.3f, %.3f, %.3f], radius = %.3f },\n"
                     % (*(rnd.uniform(-50, 50) for _ in range(3)), rnd.uniform(0.3, 1)))
         f.write("]\n")
+    rnd = random.Random(5)
+    with open(os.path.join(out, "tables200k.toml"), "w") as f:
+        f.write('[mesh]\nresolution = 64\n\n[[group]]\nname = "g"\n')
+        for _ in range(200000):
+            f.write("[[group.element]]\ncenter = [%.3f, %.3f, %.3f]\nradius = %.3f\n"
+                    % (*(rnd.uniform(-50, 50) for _ in range(3)), rnd.uniform(0.3, 0.9)))
     n = 1000000
     rnd = random.Random(4)
     balls = [(rnd.uniform(-100, 100), rnd.uniform(-100, 100), rnd.uniform(-100, 100),

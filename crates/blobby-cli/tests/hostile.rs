@@ -173,7 +173,7 @@ fn a_scene_too_large_to_parse_is_refused_before_parsing() {
     text.push_str("]\n");
     let p = write(&d, "big.toml", text.as_bytes());
     let out = d.join("out.ply");
-    let o = blobby(&["mesh", &p, "-o", s(&out), "--max-memory", "1G"]);
+    let o = blobby(&["mesh", &p, "-o", s(&out), "--max-memory", "256M"]);
     expect(
         &o,
         2,
@@ -184,6 +184,19 @@ fn a_scene_too_large_to_parse_is_refused_before_parsing() {
         ],
     );
     assert!(!out.exists());
+    // A budget of 1 GiB is enough for it (the `toml` crate took 60 times the text, 1.2 GiB).
+    let o = blobby(&[
+        "mesh",
+        &p,
+        "-o",
+        s(&out),
+        "--max-memory",
+        "1G",
+        "--resolution",
+        "16",
+    ]);
+    expect(&o, 0, &[]);
+    assert!(out.exists());
 }
 
 #[test]

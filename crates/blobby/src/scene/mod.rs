@@ -47,6 +47,7 @@
 //! the offending value, as `file:line:column: message`.
 
 mod build;
+mod document;
 mod elements;
 mod raw;
 
@@ -592,9 +593,10 @@ pub fn load(path: &Path) -> Result<Scene, SceneError> {
     raw::parse(&text, &path.display().to_string(), Some(path))
 }
 
-/// Memory that parsing a scene takes, in multiples of its text (measured: 50 for a list of
-/// inline tables of balls; the TOML reader keeps every token and event of the text).
-pub const TOML_MEMORY_FACTOR: u64 = 60;
+/// Memory that reading a scene may take at its peak, in multiples of its text (the text, its
+/// TOML tree, the scene and the field validation builds; measured 8 to 12.4, the most for many
+/// small groups: see docs/PERFORMANCE.md).
+pub const TOML_MEMORY_FACTOR: u64 = 16;
 
 /// Refuses a scene text whose parsing would not fit in the memory budget.
 pub fn check_text_size(len: u64, name: &str) -> Result<(), SceneError> {

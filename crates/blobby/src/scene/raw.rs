@@ -1,69 +1,79 @@
 //! The scene file's schema as written (every value with its span), and its translation into
 //! a [`Scene`].
 //!
-//! Checks that only the text can show (which keys apply to which type, keys that exclude
-//! each other, unknown names) happen here, with the exact span at hand. Range checks are
-//! those of [`super::build::validate`]: while translating, the span of every value is
-//! recorded under its path (`group[0].element[3].radius`), so that a problem found in the
-//! model points at the text it came from.
+//! The text is read into a [`document`] tree; the schema's tables (`RawElement`, `RawNode`,
+//! ...) are read from it one at a time as the translation reaches them, so that a list of a
+//! million elements never exists twice. Checks that only the text can show (unknown keys,
+//! types, which keys apply to which type, keys that exclude each other, unknown names)
+//! happen here, with the exact span at hand. Range checks are those of
+//! [`super::build::validate`]: when validation fails, the translation runs again recording
+//! the span of every value under its path (`group[0].element[3].radius`), so that the
+//! problem found in the model points at the text it came from.
 
 use super::build::{self, Problem, article, fmt_num, not_finite};
+use super::document::{self, Item, Table, Value};
 use super::{Bounds, Element, ElementType, Group, KernelSpec, MeshSettings, Node, Scene};
 use super::{SceneError, Shape};
 use glam::{Quat, Vec3};
-use serde::Deserialize;
-use serde::de::{self, IgnoredAny, SeqAccess, Visitor};
 use std::collections::HashMap;
 use std::ops::Range;
 use std::path::Path;
-use toml::Spanned;
+
+/// A value with the byte range it is written at.
+struct Spanned<T> {
+    span: Range<usize>,
+    value: T,
+}
+
+impl<T> Spanned<T> {
+    fn new(span: Range<usize>, value: T) -> Self {
+        Spanned { span, value }
+    }
+
+    fn span(&self) -> Range<usize> {
+        self.span.clone()
+    }
+
+    fn get_ref(&self) -> &T {
+        &self.value
+    }
+}
 
 type Num = Spanned<f64>;
 type Arr3 = Spanned<[Num; 3]>;
 type Arr4 = Spanned<[Num; 4]>;
+/// The items of an array (of elements, groups, shapes), read one at a time.
+type List<'t> = Spanned<&'t [Item]>;
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawScene {
+struct RawScene<'t> {
     mesh: Option<Spanned<RawMesh>>,
-    #[serde(default)]
-    group: Vec<Spanned<RawGroup>>,
-    #[serde(default)]
-    shape: Vec<Spanned<RawNode>>,
+    group: Option<List<'t>>,
+    shape: Option<List<'t>>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct RawMesh {
     resolution: Option<Num>,
     cell_size: Option<Num>,
     bounds: Option<Spanned<RawBounds>>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct RawBounds {
     min: Arr3,
     max: Arr3,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawGroup {
-    name: Option<Spanned<String>>,
-    kernel: Option<Spanned<String>>,
+struct RawGroup<'t> {
+    name: Option<Spanned<&'t str>>,
+    kernel: Option<Spanned<&'t str>>,
     threshold: Option<Num>,
     blobbiness: Option<Num>,
     cutoff: Option<Num>,
-    element: Option<Spanned<Vec<Spanned<RawElement>>>>,
-    element_file: Option<Spanned<String>>,
+    element: Option<List<'t>>,
+    element_file: Option<Spanned<&'t str>>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawElement {
-    #[serde(rename = "type")]
-    kind: Option<Spanned<String>>,
+struct RawElement<'t> {
+    kind: Option<Spanned<&'t str>>,
     center: Option<Arr3>,
     rotation: Option<Arr4>,
     rotation_deg: Option<Arr3>,
@@ -75,11 +85,8 @@ struct RawElement {
     to: Option<Arr3>,
 }
 
-#[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
-struct RawNode {
-    #[serde(rename = "type")]
-    kind: Spanned<String>,
+struct RawNode<'t> {
+    kind: Spanned<&'t str>,
     translate: Option<Arr3>,
     rotation: Option<Arr4>,
     rotation_deg: Option<Arr3>,
@@ -93,9 +100,9 @@ struct RawNode {
     to: Option<Arr3>,
     normal: Option<Arr3>,
     offset: Option<Num>,
-    group: Option<Spanned<String>>,
+    group: Option<Spanned<&'t str>>,
     k: Option<Num>,
-    children: Option<Spanned<Vec<Spanned<RawNode>>>>,
+    children: Option<List<'t>>,
 }
 
 /// A number (the same on every axis) or an array of three numbers.
@@ -104,42 +111,313 @@ enum NumOr3 {
     Three([Num; 3]),
 }
 
-impl<'de> Deserialize<'de> for NumOr3 {
-    fn deserialize<D: de::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        const EXPECTING: &str = "a number or an array of 3 numbers";
-        struct V;
-        impl<'de> Visitor<'de> for V {
-            type Value = NumOr3;
-            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                f.write_str(EXPECTING)
-            }
-            fn visit_i64<E: de::Error>(self, v: i64) -> Result<NumOr3, E> {
-                Ok(NumOr3::One(v as f64))
-            }
-            fn visit_u64<E: de::Error>(self, v: u64) -> Result<NumOr3, E> {
-                Ok(NumOr3::One(v as f64))
-            }
-            fn visit_f64<E: de::Error>(self, v: f64) -> Result<NumOr3, E> {
-                Ok(NumOr3::One(v))
-            }
-            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<NumOr3, A::Error> {
-                let mut next = |i: usize| -> Result<Num, A::Error> {
-                    seq.next_element::<Num>()?
-                        .ok_or_else(|| de::Error::invalid_length(i, &EXPECTING))
-                };
-                let a = [next(0)?, next(1)?, next(2)?];
-                let mut extra = 3;
-                while seq.next_element::<IgnoredAny>()?.is_some() {
-                    extra += 1;
-                }
-                if extra > 3 {
-                    return Err(de::Error::invalid_length(extra, &EXPECTING));
-                }
-                Ok(NumOr3::Three(a))
+/// The keys each table of the schema may have.
+const SCENE_KEYS: &[&str] = &["mesh", "group", "shape"];
+const MESH_KEYS: &[&str] = &["resolution", "cell_size", "bounds"];
+const BOUNDS_KEYS: &[&str] = &["min", "max"];
+const GROUP_KEYS: &[&str] = &[
+    "name",
+    "kernel",
+    "threshold",
+    "blobbiness",
+    "cutoff",
+    "element",
+    "element_file",
+];
+const ELEMENT_KEYS: &[&str] = &[
+    "type",
+    "center",
+    "rotation",
+    "rotation_deg",
+    "radius",
+    "stiffness",
+    "size",
+    "negative",
+    "from",
+    "to",
+];
+const NODE_KEYS: &[&str] = &[
+    "type",
+    "translate",
+    "rotation",
+    "rotation_deg",
+    "scale",
+    "radius",
+    "size",
+    "major",
+    "minor",
+    "height",
+    "from",
+    "to",
+    "normal",
+    "offset",
+    "group",
+    "k",
+    "children",
+];
+
+/// The text a scene is read from, for placing errors.
+#[derive(Clone, Copy)]
+struct Src<'s> {
+    name: &'s str,
+    text: &'s str,
+    doc: &'s document::Document<'s>,
+}
+
+impl<'s> Src<'s> {
+    /// An error in the text itself (syntax, types, unknown keys) at byte `at`.
+    fn syntax(&self, at: usize, message: String) -> SceneError {
+        let (line, column) = line_col(self.text, at);
+        SceneError::Syntax {
+            name: self.name.to_string(),
+            line,
+            column,
+            message,
+        }
+    }
+
+    /// `key: invalid type: ..., expected ...` at `item`.
+    fn wrong_type(&self, key: &str, item: &Item, expected: &str) -> SceneError {
+        let found = match &item.value {
+            Value::String(s) => format!("string {:?}", self.doc.str(*s)),
+            Value::Integer(i) => format!("integer `{i}`"),
+            Value::Float(f) => format!("floating point `{}`", fmt_num(*f)),
+            Value::Boolean(b) => format!("boolean `{b}`"),
+            v => v.type_name().to_string(),
+        };
+        self.syntax(
+            item.span.start as usize,
+            format!("{key}: invalid type: {found}, expected {expected}"),
+        )
+    }
+
+    /// The table at `item` (the value of `key`), every key of which must be in `allowed`.
+    fn fields(self, key: &str, item: &'s Item, allowed: &[&str]) -> Result<Fields<'s>, SceneError> {
+        let Value::Table(table) = &item.value else {
+            return Err(self.wrong_type(key, item, "a table"));
+        };
+        for e in &table.entries {
+            let k = self.doc.str(e.key);
+            if !allowed.contains(&k) {
+                let names: Vec<String> = allowed.iter().map(|k| format!("`{k}`")).collect();
+                return Err(self.syntax(
+                    e.key_span.start as usize,
+                    format!("unknown field `{k}`, expected one of {}", names.join(", ")),
+                ));
             }
         }
-        d.deserialize_any(V)
+        Ok(Fields {
+            src: self,
+            table,
+            span: item.span.range(),
+        })
     }
+}
+
+/// The keys of one table, read by type.
+struct Fields<'t> {
+    src: Src<'t>,
+    table: &'t Table,
+    span: Range<usize>,
+}
+
+impl<'t> Fields<'t> {
+    fn get(&self, key: &str) -> Option<&'t Item> {
+        self.src.doc.get(self.table, key)
+    }
+
+    fn num(&self, key: &str) -> Result<Option<Num>, SceneError> {
+        self.get(key).map(|i| number(self.src, key, i)).transpose()
+    }
+
+    fn arr<const N: usize>(&self, key: &str) -> Result<Option<Spanned<[Num; N]>>, SceneError> {
+        self.get(key).map(|i| numbers(self.src, key, i)).transpose()
+    }
+
+    fn num_or3(&self, key: &str) -> Result<Option<Spanned<NumOr3>>, SceneError> {
+        let Some(item) = self.get(key) else {
+            return Ok(None);
+        };
+        let value = match &item.value {
+            Value::Array(a) | Value::Tables(a) if a.len() != 3 => {
+                return Err(self.src.syntax(
+                    item.span.start as usize,
+                    format!(
+                        "{key}: invalid length {}, expected a number or an array of 3 numbers",
+                        a.len()
+                    ),
+                ));
+            }
+            Value::Array(_) | Value::Tables(_) => {
+                NumOr3::Three(numbers(self.src, key, item)?.value)
+            }
+            _ => NumOr3::One(number(self.src, key, item)?.value),
+        };
+        Ok(Some(Spanned::new(item.span.range(), value)))
+    }
+
+    fn string(&self, key: &str) -> Result<Option<Spanned<&'t str>>, SceneError> {
+        let Some(item) = self.get(key) else {
+            return Ok(None);
+        };
+        match &item.value {
+            Value::String(s) => Ok(Some(Spanned::new(item.span.range(), self.src.doc.str(*s)))),
+            _ => Err(self.src.wrong_type(key, item, "a string")),
+        }
+    }
+
+    fn boolean(&self, key: &str) -> Result<Option<bool>, SceneError> {
+        match self.get(key) {
+            None => Ok(None),
+            Some(Item {
+                value: Value::Boolean(b),
+                ..
+            }) => Ok(Some(*b)),
+            Some(item) => Err(self.src.wrong_type(key, item, "a boolean")),
+        }
+    }
+
+    /// An array of tables (written as `[[key]]` tables or as an array of inline tables).
+    fn list(&self, key: &str) -> Result<Option<List<'t>>, SceneError> {
+        let Some(item) = self.get(key) else {
+            return Ok(None);
+        };
+        match &item.value {
+            Value::Array(a) | Value::Tables(a) => Ok(Some(Spanned::new(item.span.range(), &a[..]))),
+            Value::Table(_) => Err(self.src.syntax(
+                item.span.start as usize,
+                format!(
+                    "{key}: invalid type: table, expected an array; write [[{key}]] for each                      entry"
+                ),
+            )),
+            _ => Err(self.src.wrong_type(key, item, "an array")),
+        }
+    }
+
+    fn missing(&self, key: &str) -> SceneError {
+        self.src
+            .syntax(self.span.start, format!("missing field `{key}`"))
+    }
+}
+
+fn number(src: Src, key: &str, item: &Item) -> Result<Num, SceneError> {
+    let v = match item.value {
+        Value::Float(f) => f,
+        Value::Integer(i) => i as f64,
+        _ => return Err(src.wrong_type(key, item, "a number")),
+    };
+    Ok(Spanned::new(item.span.range(), v))
+}
+
+fn numbers<const N: usize>(
+    src: Src,
+    key: &str,
+    item: &Item,
+) -> Result<Spanned<[Num; N]>, SceneError> {
+    let (Value::Array(a) | Value::Tables(a)) = &item.value else {
+        return Err(src.wrong_type(key, item, &format!("an array of length {N}")));
+    };
+    if a.len() != N {
+        return Err(src.syntax(
+            item.span.start as usize,
+            format!(
+                "{key}: invalid length {}, expected an array of length {N}",
+                a.len()
+            ),
+        ));
+    }
+    let mut out = [const { None }; N];
+    for (o, i) in out.iter_mut().zip(a) {
+        *o = Some(number(src, key, i)?);
+    }
+    Ok(Spanned::new(
+        item.span.range(),
+        out.map(|n| n.expect("every component read")),
+    ))
+}
+
+fn read_scene<'t>(src: Src<'t>, root: &'t Item) -> Result<RawScene<'t>, SceneError> {
+    let f = src.fields("the scene", root, SCENE_KEYS)?;
+    let mesh = match f.get("mesh") {
+        Some(item) => {
+            let m = src.fields("mesh", item, MESH_KEYS)?;
+            let bounds = match m.get("bounds") {
+                Some(item) => {
+                    let b = src.fields("bounds", item, BOUNDS_KEYS)?;
+                    let min = b.arr("min")?.ok_or_else(|| b.missing("min"))?;
+                    let max = b.arr("max")?.ok_or_else(|| b.missing("max"))?;
+                    Some(Spanned::new(b.span.clone(), RawBounds { min, max }))
+                }
+                None => None,
+            };
+            Some(Spanned::new(
+                m.span.clone(),
+                RawMesh {
+                    resolution: m.num("resolution")?,
+                    cell_size: m.num("cell_size")?,
+                    bounds,
+                },
+            ))
+        }
+        None => None,
+    };
+    Ok(RawScene {
+        mesh,
+        group: f.list("group")?,
+        shape: f.list("shape")?,
+    })
+}
+
+fn read_group<'t>(src: Src<'t>, item: &'t Item) -> Result<RawGroup<'t>, SceneError> {
+    let f = src.fields("group", item, GROUP_KEYS)?;
+    Ok(RawGroup {
+        name: f.string("name")?,
+        kernel: f.string("kernel")?,
+        threshold: f.num("threshold")?,
+        blobbiness: f.num("blobbiness")?,
+        cutoff: f.num("cutoff")?,
+        element: f.list("element")?,
+        element_file: f.string("element_file")?,
+    })
+}
+
+fn read_element<'t>(src: Src<'t>, item: &'t Item) -> Result<RawElement<'t>, SceneError> {
+    let f = src.fields("element", item, ELEMENT_KEYS)?;
+    Ok(RawElement {
+        kind: f.string("type")?,
+        center: f.arr("center")?,
+        rotation: f.arr("rotation")?,
+        rotation_deg: f.arr("rotation_deg")?,
+        radius: f.num("radius")?,
+        stiffness: f.num("stiffness")?,
+        size: f.num_or3("size")?,
+        negative: f.boolean("negative")?,
+        from: f.arr("from")?,
+        to: f.arr("to")?,
+    })
+}
+
+fn read_node<'t>(src: Src<'t>, key: &str, item: &'t Item) -> Result<RawNode<'t>, SceneError> {
+    let f = src.fields(key, item, NODE_KEYS)?;
+    Ok(RawNode {
+        kind: f.string("type")?.ok_or_else(|| f.missing("type"))?,
+        translate: f.arr("translate")?,
+        rotation: f.arr("rotation")?,
+        rotation_deg: f.arr("rotation_deg")?,
+        scale: f.num_or3("scale")?,
+        radius: f.num("radius")?,
+        size: f.num_or3("size")?,
+        major: f.num("major")?,
+        minor: f.num("minor")?,
+        height: f.num("height")?,
+        from: f.arr("from")?,
+        to: f.arr("to")?,
+        normal: f.arr("normal")?,
+        offset: f.num("offset")?,
+        group: f.string("group")?,
+        k: f.num("k")?,
+        children: f.list("children")?,
+    })
 }
 
 const ELEMENT_TYPES: &str = "ball, capsule (or tube), plane, ellipsoid, cube";
@@ -175,73 +453,15 @@ pub(super) fn line_col(text: &str, offset: usize) -> (usize, usize) {
     (line, before[start..].chars().count() + 1)
 }
 
-/// toml's message, in the words of the scene format, naming the key when the error is about
-/// a value (toml's messages about values do not say whose value it is).
-fn syntax_message(text: &str, start: usize, message: &str) -> String {
-    let mut m = message.trim().to_string();
-    for (from, to) in [
-        ("expected f64", "expected a number"),
-        ("expected i64", "expected an integer"),
-        ("expected a sequence", "expected an array"),
-        ("invalid type: map", "invalid type: table"),
-        ("invalid type: sequence", "invalid type: array"),
-    ] {
-        m = m.replace(from, to);
-    }
-    if !m.starts_with("invalid") {
-        return m;
-    }
-    let mut o = start.min(text.len());
-    while !text.is_char_boundary(o) {
-        o -= 1;
-    }
-    let line_start = text[..o].rfind('\n').map_or(0, |i| i + 1);
-    let before = text[line_start..o].trim_end();
-    if let Some(lhs) = before.strip_suffix('=') {
-        let lhs = lhs.trim_end();
-        let key: String = lhs
-            .chars()
-            .rev()
-            .take_while(|c| c.is_alphanumeric() || matches!(c, '_' | '-' | '"' | '\''))
-            .collect::<Vec<_>>()
-            .into_iter()
-            .rev()
-            .collect();
-        let key = key.trim_matches(['"', '\'']);
-        if !key.is_empty() {
-            return format!("{key}: {m}");
-        }
-    } else if before.is_empty() && text[o..].starts_with('[') && !text[o..].starts_with("[[") {
-        let header: String = text[o + 1..].chars().take_while(|&c| c != ']').collect();
-        let header = header.trim();
-        if m.contains("expected an array") {
-            return format!("{header}: {m}; write [[{header}]] for each entry");
-        }
-        return format!("{header}: {m}");
-    }
-    m
-}
-
 /// Parses and validates a scene.
+///
+/// The tree is dropped before validation (which builds the scene's field): a scene that
+/// fails validation has its text read again, to find where the problem is written.
 pub(super) fn parse(text: &str, name: &str, file: Option<&Path>) -> Result<Scene, SceneError> {
-    let raw: RawScene = toml::from_str(text).map_err(|e| {
-        let start = e.span().map_or(0, |s| s.start);
-        let (line, column) = line_col(text, start);
-        SceneError::Syntax {
-            name: name.to_string(),
-            line,
-            column,
-            message: syntax_message(text, start, e.message()),
-        }
-    })?;
-    let mut cx = Cx {
-        name,
-        text,
-        spans: HashMap::new(),
-        recording: false,
-        file,
+    let mut scene = {
+        let doc = read(text, name)?;
+        Cx::new(&doc, name, text, file).translate()?
     };
-    let mut scene = cx.scene(&raw)?;
     scene.source = name.to_string();
     let checked = build::validate(&scene).and_then(|()| {
         if scene.mesh.bounds.is_none() {
@@ -252,11 +472,25 @@ pub(super) fn parse(text: &str, name: &str, file: Option<&Path>) -> Result<Scene
     });
     if let Err(p) = checked {
         // Translate again, recording where each value is, to point at the problem.
+        let doc = read(text, name)?;
+        let mut cx = Cx::new(&doc, name, text, file);
         cx.recording = true;
-        cx.scene(&raw)?;
+        cx.translate()?;
         return Err(cx.problem(&p));
     }
     Ok(scene)
+}
+
+fn read<'s>(text: &'s str, name: &str) -> Result<document::Document<'s>, SceneError> {
+    document::parse(text).map_err(|e| {
+        let (line, column) = line_col(text, e.at);
+        SceneError::Syntax {
+            name: name.to_string(),
+            line,
+            column,
+            message: e.message,
+        }
+    })
 }
 
 /// A scene without `[mesh]` bounds must have finite, non-empty bounds.
@@ -299,6 +533,7 @@ fn check_bounded(scene: &Scene) -> Result<(), Problem> {
 }
 
 struct Cx<'a> {
+    src: Src<'a>,
     name: &'a str,
     text: &'a str,
     /// Span of the value (or table header) at each path, when `recording`.
@@ -309,7 +544,28 @@ struct Cx<'a> {
     file: Option<&'a Path>,
 }
 
-impl Cx<'_> {
+impl<'a> Cx<'a> {
+    fn new(
+        doc: &'a document::Document<'a>,
+        name: &'a str,
+        text: &'a str,
+        file: Option<&'a Path>,
+    ) -> Self {
+        Cx {
+            src: Src { name, text, doc },
+            name,
+            text,
+            spans: HashMap::new(),
+            recording: false,
+            file,
+        }
+    }
+
+    fn translate(&mut self) -> Result<Scene, SceneError> {
+        let raw = read_scene(self.src, self.src.doc.root_item())?;
+        self.scene(&raw)
+    }
+
     fn at(&self, span: Range<usize>, message: String) -> SceneError {
         let (line, column) = line_col(self.text, span.start);
         SceneError::Invalid {
@@ -463,13 +719,17 @@ impl Cx<'_> {
             Some(m) => self.mesh(m)?,
             None => MeshSettings::default(),
         };
-        let mut groups = Vec::with_capacity(r.group.len());
-        for (i, g) in r.group.iter().enumerate() {
-            groups.push(self.group(format!("group[{i}]"), g)?);
+        let groups_in = r.group.as_ref().map_or(&[][..], |l| *l.get_ref());
+        let mut groups = Vec::with_capacity(groups_in.len());
+        for (i, item) in groups_in.iter().enumerate() {
+            let g = Spanned::new(item.span.range(), read_group(self.src, item)?);
+            groups.push(self.group(format!("group[{i}]"), &g)?);
         }
-        let mut shapes = Vec::with_capacity(r.shape.len());
-        for (i, n) in r.shape.iter().enumerate() {
-            shapes.push(self.node(format!("shape[{i}]"), n)?);
+        let shapes_in = r.shape.as_ref().map_or(&[][..], |l| *l.get_ref());
+        let mut shapes = Vec::with_capacity(shapes_in.len());
+        for (i, item) in shapes_in.iter().enumerate() {
+            let n = Spanned::new(item.span.range(), read_node(self.src, "shape", item)?);
+            shapes.push(self.node(format!("shape[{i}]"), &n)?);
         }
         Ok(Scene {
             mesh,
@@ -529,11 +789,11 @@ impl Cx<'_> {
         let r = g.get_ref();
         let name = r.name.as_ref().map(|n| {
             self.rec(|| format!("{at}.name"), n.span());
-            n.get_ref().clone()
+            n.get_ref().to_string()
         });
         let kernel_name = match &r.kernel {
             Some(k) => {
-                let s = k.get_ref().as_str();
+                let s = *k.get_ref();
                 if !["blender", "blinn", "wyvill", "osaka", "inverse-square"].contains(&s) {
                     return Err(self.at(
                         k.span(),
@@ -581,8 +841,9 @@ impl Cx<'_> {
         if let Some(list) = &r.element {
             self.rec(|| format!("{at}.element"), list.span());
             elements.reserve(list.get_ref().len());
-            for (j, e) in list.get_ref().iter().enumerate() {
-                elements.push(self.element(format!("{at}.element[{j}]"), e)?);
+            for (j, item) in list.get_ref().iter().enumerate() {
+                let e = Spanned::new(item.span.range(), read_element(self.src, item)?);
+                elements.push(self.element(format!("{at}.element[{j}]"), &e)?);
             }
         }
         if let Some(f) = &r.element_file {
@@ -610,7 +871,7 @@ impl Cx<'_> {
         let kind = match &r.kind {
             Some(t) => {
                 self.rec(|| format!("{at}.type"), t.span());
-                match t.get_ref().as_str() {
+                match *t.get_ref() {
                     "ball" => ElementType::Ball,
                     "capsule" | "tube" => ElementType::Capsule,
                     "plane" => ElementType::Plane,
@@ -723,7 +984,7 @@ impl Cx<'_> {
         let r = n.get_ref();
         let tspan = r.kind.span();
         self.rec(|| format!("{at}.type"), tspan.clone());
-        let t = r.kind.get_ref().as_str();
+        let t = *r.kind.get_ref();
         let Some(&(t, allowed)) = NODE_TYPES.iter().find(|(name, _)| *name == t) else {
             let names: Vec<&str> = NODE_TYPES.iter().map(|(n, _)| *n).collect();
             return Err(self.at(
@@ -789,7 +1050,10 @@ impl Cx<'_> {
             list.get_ref()
                 .iter()
                 .enumerate()
-                .map(|(j, c)| cx.node(format!("{at}.children[{j}]"), c))
+                .map(|(j, item)| {
+                    let c = Spanned::new(item.span.range(), read_node(cx.src, "children", item)?);
+                    cx.node(format!("{at}.children[{j}]"), &c)
+                })
                 .collect()
         };
         let shape = match t {
@@ -824,7 +1088,7 @@ impl Cx<'_> {
                 Some(g) => {
                     self.rec(|| format!("{at}.group"), g.span());
                     Shape::Group {
-                        group: g.get_ref().clone(),
+                        group: g.get_ref().to_string(),
                     }
                 }
                 None => return Err(need(self, "group")),
