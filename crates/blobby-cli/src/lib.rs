@@ -167,8 +167,8 @@ pub struct MeshArgs {
     #[arg(long)]
     pub series: Option<String>,
     /// Print the seconds of each stage as one JSON object on stderr: read, filter, extract (wall,
-    /// with its parts sample_cpu and polygonize_cpu summed over threads, merge and normals),
-    /// postprocess, write, total.
+    /// with its parts: sample_cpu and polygonize_cpu brick by brick, count_cpu and write_cpu in
+    /// row passes, summed over threads; merge and normals), postprocess, write, total.
     #[arg(long)]
     pub timings: bool,
 }

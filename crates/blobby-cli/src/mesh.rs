@@ -415,15 +415,24 @@ fn empty_scene_message(field: &dyn Field, grid: &Grid3) -> String {
     "the surface is empty: no point of the field is inside, even on a grid of 1024 cells (check the threshold and the elements' radii and strengths)".to_owned()
 }
 
-/// Adds the extraction's stage times to the `--timings` object (summed over levels): `sample`
-/// and `polygonize` are CPU seconds summed over threads, `merge` and `normals` wall seconds.
+/// Adds the extraction's stage times to the `--timings` object (summed over levels), those
+/// of the path it took: `sample_cpu` (the field sampled), `polygonize_cpu` (the bricks'
+/// cells), `count_cpu` and `write_cpu` (the row passes' two passes), CPU seconds summed over
+/// threads; `merge` (the bricks' pieces joined) and `normals`, wall seconds.
 fn add_stage_times(t: &mut Timings, s: &ExtractStats) {
-    for (k, v) in [
-        ("sample_cpu", s.sample_seconds),
-        ("polygonize_cpu", s.polygonize_seconds),
-        ("merge", s.merge_seconds),
-        ("normals", s.normals_seconds),
+    let bricks = !s.row_passes;
+    let sampled = bricks || s.sample_seconds > 0.0;
+    for (k, v, shown) in [
+        ("sample_cpu", s.sample_seconds, sampled),
+        ("polygonize_cpu", s.polygonize_seconds, bricks),
+        ("count_cpu", s.count_seconds, s.row_passes),
+        ("write_cpu", s.write_seconds, s.row_passes),
+        ("merge", s.merge_seconds, bricks),
+        ("normals", s.normals_seconds, true),
     ] {
+        if !shown {
+            continue;
+        }
         let old = t.get(k).and_then(|x| x.as_f64()).unwrap_or(0.0);
         t.insert(k.into(), (old + v).into());
     }

@@ -192,8 +192,22 @@ fn volume_is_meshed_in_world_coordinates() {
         "0",
         "-o",
         out.to_str().unwrap(),
+        "--timings",
     ]);
     assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    // A volume is meshed in row passes: their two passes are timed, and no brick stage.
+    let line = stderr(&r)
+        .lines()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_default()
+        .to_owned();
+    let t: serde_json::Value = serde_json::from_str(&line).expect("timings JSON");
+    for key in ["count_cpu", "write_cpu", "normals"] {
+        assert!(t[key].as_f64().is_some(), "{key} in {line}");
+    }
+    for key in ["sample_cpu", "polygonize_cpu", "merge"] {
+        assert!(t.get(key).is_none(), "{key} in {line}");
+    }
     let mesh = blobby::io::read_mesh(&out).unwrap();
     let rep = blobby::mesh::validate(&mesh);
     assert!(rep.is_closed_manifold(), "{rep}");

@@ -84,7 +84,7 @@ fn main() {
         faults.1 = f;
         let mesh = &kept;
         tris = mesh.triangles.len();
-        stages = (stats.sample_seconds, stats.polygonize_seconds);
+        stages = (stats.count_seconds, stats.write_seconds);
         if rep == 0 {
             first_stages = stages;
         }
@@ -97,7 +97,7 @@ fn main() {
     let rest_median = rest[rest.len() / 2];
     times.sort_by(f64::total_cmp);
     println!(
-        "{{\"first\": {:.4}, \"median\": {:.4}, \"rest_median\": {rest_median:.5}, \"best\": {:.4}, \"triangles\": {tris}, \"pass1_cpu\": {:.4}, \"cells_cpu\": {:.4}, \"first_pass1_cpu\": {:.4}, \"first_cells_cpu\": {:.4}, \"first_faults\": {}, \"last_faults\": {}}}",
+        "{{\"first\": {:.4}, \"median\": {:.4}, \"rest_median\": {rest_median:.5}, \"best\": {:.4}, \"triangles\": {tris}, \"count_cpu\": {:.4}, \"write_cpu\": {:.4}, \"first_count_cpu\": {:.4}, \"first_write_cpu\": {:.4}, \"first_faults\": {}, \"last_faults\": {}}}",
         first,
         times[reps / 2],
         times[0],

@@ -7,7 +7,7 @@
 //! (half-open bricks), so seams between bricks are exact and the output does not depend on
 //! the number of threads. Sources that hold all their values in one array
 //! ([`BrickSource::dense_values`], such as [`crate::sample::DenseSource`]) and volumes
-//! ([`extract_volume`]) are extracted instead in row passes over the array (`dense.rs`, in the
+//! ([`extract_volume`]) are extracted instead in row passes over the array (`dense/`, in the
 //! manner of Flying Edges): the same cell rule, the same triangles, another vertex order.
 //!
 //! Guarantees (both methods): every grid edge's vertex is made once and shared; no duplicate
@@ -37,6 +37,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
 /// Polygonisation method.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[non_exhaustive]
 pub enum Method {
     /// Marching Cubes 33 (Chernyaev), with the asymptotic decider on faces and the interior
     /// test inside cells.
@@ -171,13 +172,17 @@ pub struct ExtractStats {
     pub evaluated: u64,
     /// Cells crossed by the surface.
     pub surface_cells: u64,
-    /// Seconds spent filling bricks (sampling the field), or in the row passes' first pass
-    /// over the samples (classifying them, taking crossing parameters, counting cells and
-    /// triangles), or both for a field sampled into a dense array, summed over threads.
+    /// Seconds spent sampling the field (filling bricks, or the dense array of a field
+    /// sampled into one), summed over threads.
     pub sample_seconds: f64,
-    /// Seconds spent polygonising cells (row passes: writing vertices and triangles), summed
-    /// over threads.
+    /// Seconds spent polygonising the bricks' cells, summed over threads (0 in row passes).
     pub polygonize_seconds: f64,
+    /// Row passes: seconds of the counting pass (classifying the node rows of every part but
+    /// the last, counting their edge vertices and triangles), summed over threads.
+    pub count_seconds: f64,
+    /// Row passes: seconds of the writing pass (classifying node rows, placing the vertex of
+    /// every crossed edge, writing every cell's triangles), summed over threads.
+    pub write_seconds: f64,
     /// Wall-clock seconds of joining the bricks' pieces into one mesh.
     pub merge_seconds: f64,
     /// Wall-clock seconds of computing vertex normals.
