@@ -28,15 +28,18 @@ pub mod extract;
 pub mod field;
 pub mod filter;
 pub mod grid;
+#[allow(unsafe_code)]
+mod hw;
 pub mod io;
 pub mod limits;
-pub(crate) mod mem;
 pub mod mesh;
 pub mod phantom;
 pub mod sample;
 pub mod scene;
 pub mod stats;
 pub mod volume;
+
+pub(crate) use hw::mem;
 
 pub use glam;
 pub use glam::Vec3;

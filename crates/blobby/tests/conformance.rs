@@ -1,6 +1,8 @@
-//! The conformance suite of Marching Cubes 33: every one of the 256 cube configurations and
-//! 10,000 random volumes, each mesh closed, manifold and oriented, with the topology of the
-//! trilinear interpolant's isosurface.
+//! The conformance suite of every method: every one of the 256 cube configurations, 10,000
+//! random volumes and every pattern of ties, each method's mesh held to exactly what the
+//! method promises ([`Method::guarantees`]: closed, manifold, oriented, and for Marching
+//! Cubes 33 the topology of the trilinear interpolant's isosurface), on both paths a grid's
+//! values take: a dense array (row passes) and a source without one (bricks, as a field).
 //!
 //! **The independent oracle.** The trilinear interpolant of a volume is sampled on a lattice
 //! `N` times finer than the grid and triangulated with the Freudenthal (Kuhn) subdivision
@@ -15,12 +17,79 @@
 //! away from the iso level so that every feature of the interpolant is coarser than the
 //! lattice; `oracle_is_converged` checks that the oracle gives the same answer at `N` and `2N`.
 
-use blobby::extract::{ExtractOptions, Method, NormalMode, extract};
+use blobby::extract::{ExtractOptions, ExtractStats, Guarantees, Method, NormalMode, extract};
 use blobby::grid::Grid3;
-use blobby::mesh::{MeshReport, validate};
-use blobby::sample::DenseSource;
+use blobby::mesh::{Mesh, MeshReport, validate};
+use blobby::sample::{BrickFill, BrickSource, DenseSource};
 use glam::Vec3;
 use rayon::prelude::*;
+
+/// The two ways a grid's values reach the extractor.
+#[derive(Clone, Copy, Debug)]
+enum Path {
+    /// A dense array: row passes.
+    Rows,
+    /// A source without one, as a field is: brick by brick.
+    Bricks,
+}
+
+const PATHS: [Path; 2] = [Path::Rows, Path::Bricks];
+
+/// A dense source without its array, so that extraction takes it brick by brick.
+struct Bricked<'a>(DenseSource<'a>);
+
+impl BrickSource for Bricked<'_> {
+    fn grid(&self) -> &Grid3 {
+        self.0.grid()
+    }
+    fn fill(&self, b: [u32; 3], out: &mut [f32]) -> BrickFill {
+        self.0.fill(b, out)
+    }
+    fn may_cross(&self, b: [u32; 3], size: u32) -> bool {
+        self.0.may_cross(b, size)
+    }
+    fn node(&self, i: i64, j: i64, k: i64) -> f32 {
+        self.0.node(i, j, k)
+    }
+    fn gradient(&self, p: Vec3) -> Option<Vec3> {
+        self.0.gradient(p)
+    }
+}
+
+/// The mesh of `values` on a unit grid of `dims` by `method` along `path`.
+fn extract_by(
+    dims: [usize; 3],
+    values: &[f32],
+    method: Method,
+    path: Path,
+    normals: NormalMode,
+) -> (Mesh, ExtractStats) {
+    let grid = Grid3 {
+        origin: Vec3::ZERO,
+        spacing: Vec3::ONE,
+        dims: dims.map(|d| d as u32),
+    };
+    let src = DenseSource::new(grid, values).unwrap();
+    let opts = ExtractOptions {
+        method,
+        normals,
+        ..Default::default()
+    };
+    let out = match path {
+        Path::Rows => extract(&src, &opts),
+        Path::Bricks => extract(&Bricked(src), &opts),
+    };
+    out.unwrap()
+}
+
+/// Whether `r` holds what `g` promises (`closed` only where the surface stays inside).
+fn keeps(r: &MeshReport, g: Guarantees, inside: bool) -> bool {
+    let manifold =
+        r.non_manifold_edges == 0 && r.duplicate_vertices == 0 && r.degenerate_triangles == 0;
+    (!g.manifold || manifold)
+        && (!g.oriented || r.orientation_errors == 0)
+        && (!g.closed || !inside || r.is_closed_manifold())
+}
 
 /// A small deterministic generator (SplitMix64).
 struct Rng(u64);
@@ -322,54 +391,67 @@ fn oracle(vol: &Vol, n: usize) -> (usize, i64) {
     (cin + cout - 1, 2 * chi)
 }
 
-fn mesh_of(vol: &Vol, method: Method) -> (blobby::mesh::Mesh, MeshReport) {
-    let grid = Grid3 {
-        origin: Vec3::ZERO,
-        spacing: Vec3::ONE,
-        dims: vol.dims.map(|d| d as u32),
-    };
-    let src = DenseSource::new(grid, &vol.v).unwrap();
-    let opts = ExtractOptions {
-        method,
-        normals: NormalMode::None,
-        ..Default::default()
-    };
-    let (m, _) = extract(&src, &opts).unwrap();
+fn mesh_of(vol: &Vol, method: Method, path: Path) -> (Mesh, MeshReport) {
+    let (m, _) = extract_by(vol.dims, &vol.v, method, path, NormalMode::None);
     let r = validate(&m);
     (m, r)
 }
 
+/// Every method on both paths holds what it promises for `vol` (whose surface stays inside
+/// the grid), the topology of the trilinear interpolant included where promised.
 fn check(vol: &Vol, what: &str) -> Result<(), String> {
-    let (m, r) = mesh_of(vol, Method::Mc33);
-    if !(r.is_closed_manifold() && r.duplicate_vertices == 0) {
-        return Err(format!(
-            "{what}: not a clean closed manifold:\n{r}\nvalues {:?}",
-            vol.v
-        ));
-    }
-    let (comps, chi) = oracle(vol, 8);
-    if m.triangles.is_empty() {
-        return if comps == 0 {
-            Ok(())
-        } else {
-            Err(format!("{what}: empty mesh, oracle {comps}"))
-        };
-    }
-    if r.component_count() != comps || r.euler_characteristic() != chi {
-        return Err(format!(
-            "{what}: mesh has {} components, chi {}; the trilinear interpolant has {comps}, chi {chi}\nvalues {:?} dims {:?}",
-            r.component_count(),
-            r.euler_characteristic(),
-            vol.v,
-            vol.dims
-        ));
-    }
-    // The classic method is closed too, whatever its topology.
-    let (_, rc) = mesh_of(vol, Method::Classic);
-    if !(rc.is_closed_manifold() && rc.duplicate_vertices == 0) {
-        return Err(format!("{what}: classic mesh not closed:\n{rc}"));
+    let mut oracle_answer = None;
+    for &method in Method::ALL {
+        let g = method.guarantees();
+        for path in PATHS {
+            let (m, r) = mesh_of(vol, method, path);
+            if !keeps(&r, g, true) {
+                return Err(format!(
+                    "{what}, {method:?} by {path:?}: breaks {g:?}:\n{r}\nvalues {:?}",
+                    vol.v
+                ));
+            }
+            if !g.trilinear_topology {
+                continue;
+            }
+            let (comps, chi) = *oracle_answer.get_or_insert_with(|| oracle(vol, 8));
+            if m.triangles.is_empty() {
+                if comps != 0 {
+                    return Err(format!(
+                        "{what}, {method:?} by {path:?}: empty mesh, oracle {comps}"
+                    ));
+                }
+                continue;
+            }
+            if r.component_count() != comps || r.euler_characteristic() != chi {
+                return Err(format!(
+                    "{what}, {method:?} by {path:?}: mesh has {} components, chi {}; the trilinear interpolant has {comps}, chi {chi}\nvalues {:?} dims {:?}",
+                    r.component_count(),
+                    r.euler_characteristic(),
+                    vol.v,
+                    vol.dims
+                ));
+            }
+        }
     }
     Ok(())
+}
+
+/// Every method on both paths holds what it promises for `vol`, its topology aside (for
+/// values at the iso level, where the interpolant's topology is not the oracle's).
+fn check_closed(vol: &Vol, what: &str) -> Option<String> {
+    for &method in Method::ALL {
+        for path in PATHS {
+            let (_, r) = mesh_of(vol, method, path);
+            if !keeps(&r, method.guarantees(), true) {
+                return Some(format!(
+                    "{what} {method:?} by {path:?}:\n{r}\nvalues {:?}",
+                    vol.v
+                ));
+            }
+        }
+    }
+    None
 }
 
 fn report(failures: Vec<String>, total: usize) {
@@ -464,13 +546,7 @@ fn ties_keep_meshes_closed() {
             let d = [rng.range(2, 6), rng.range(2, 6), rng.range(2, 6)];
             let levels = [-2.0, -1.0, 0.0, 0.0, 0.0, 1.0, 2.0];
             let vol = Vol::padded(d, |_| levels[rng.range(0, levels.len() - 1)]);
-            for method in [Method::Mc33, Method::Classic] {
-                let (_, r) = mesh_of(&vol, method);
-                if !(r.is_closed_manifold() && r.duplicate_vertices == 0) {
-                    return Some(format!("ties {seed} {method:?}:\n{r}\nvalues {:?}", vol.v));
-                }
-            }
-            None
+            check_closed(&vol, &format!("ties {seed}"))
         })
         .collect();
     report(failures, 3000);
@@ -488,10 +564,14 @@ fn one_thread_and_many_give_the_same_mesh() {
         .num_threads(2)
         .build()
         .unwrap();
-    let a = one.install(|| mesh_of(&vol, Method::Mc33).0);
-    let b = two.install(|| mesh_of(&vol, Method::Mc33).0);
-    assert_eq!(a, b);
-    assert!(a.triangles.len() > 10_000);
+    for &method in Method::ALL {
+        for path in PATHS {
+            let a = one.install(|| mesh_of(&vol, method, path).0);
+            let b = two.install(|| mesh_of(&vol, method, path).0);
+            assert_eq!(a, b, "{method:?} by {path:?}");
+            assert!(a.triangles.len() > 10_000);
+        }
+    }
 }
 
 #[test]
@@ -504,13 +584,7 @@ fn every_tie_pattern_of_one_cell() {
                 let digit = (code / 3u32.pow((i + 2 * j + 4 * k) as u32)) % 3;
                 digit as f32 - 1.0
             });
-            for method in [Method::Mc33, Method::Classic] {
-                let (_, r) = mesh_of(&vol, method);
-                if !(r.is_closed_manifold() && r.duplicate_vertices == 0) {
-                    return Some(format!("tie pattern {code} {method:?}:\n{r}"));
-                }
-            }
-            None
+            check_closed(&vol, &format!("tie pattern {code}"))
         })
         .collect();
     report(failures, 6561);
@@ -527,26 +601,15 @@ fn surfaces_cut_by_the_grid_boundary_stay_manifold() {
         let v: Vec<f32> = (0..dims[0] * dims[1] * dims[2])
             .map(|i| (i % dims[0]) as f32 - 3.5 + 0.3 * rng.value())
             .collect();
-        let vol = Vol { dims, v };
-        let grid = Grid3 {
-            origin: Vec3::ZERO,
-            spacing: Vec3::ONE,
-            dims: dims.map(|d| d as u32),
-        };
-        let src = DenseSource::new(grid, &vol.v).unwrap();
-        for method in [Method::Mc33, Method::Classic] {
-            let opts = ExtractOptions {
-                method,
-                normals: NormalMode::Grid,
-                ..Default::default()
-            };
-            let (m, stats) = extract(&src, &opts).unwrap();
-            let r = validate(&m);
-            assert!(stats.boundary_crossings > 0);
-            assert!(r.boundary_edges > 0, "{r}");
-            assert_eq!(r.non_manifold_edges, 0, "{n}: {r}");
-            assert_eq!(r.orientation_errors, 0, "{n}: {r}");
-            assert_eq!(r.degenerate_triangles + r.duplicate_vertices, 0, "{n}: {r}");
+        for &method in Method::ALL {
+            for path in PATHS {
+                let (m, stats) = extract_by(dims, &v, method, path, NormalMode::Grid);
+                let r = validate(&m);
+                let what = format!("{n}, {method:?} by {path:?}");
+                assert!(stats.boundary_crossings > 0, "{what}");
+                assert!(r.boundary_edges > 0, "{what}: {r}");
+                assert!(keeps(&r, method.guarantees(), false), "{what}: {r}");
+            }
         }
     }
 }

@@ -17,7 +17,7 @@
 //! interpolant's isosurface in every cell (see [`cell`]).
 
 pub mod cell;
-mod dense;
+pub(crate) mod dense;
 mod sampled;
 mod volume;
 
@@ -47,6 +47,55 @@ pub enum Method {
     /// configuration, with inside corners never joined across an ambiguous face (so that
     /// neighbouring cells agree and the mesh stays closed).
     Classic,
+}
+
+/// What a method's meshes are guaranteed to be, for a surface that stays inside the grid
+/// (where it leaves the grid the mesh is open there, and manifold and oriented still). The
+/// conformance suite (`tests/conformance.rs`) holds every method to exactly what it promises,
+/// on every path: volumes and dense arrays (row passes) and fields (bricks).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
+pub struct Guarantees {
+    /// Every edge in exactly two triangles: the mesh bounds a solid.
+    pub closed: bool,
+    /// No edge in more than two triangles, no repeated vertex, no triangle without area
+    /// across its vertex numbers.
+    pub manifold: bool,
+    /// The triangles wound consistently, facing away from the inside.
+    pub oriented: bool,
+    /// The mesh's components and Euler characteristic are those of the isosurface of the
+    /// trilinear interpolant of the grid's values.
+    pub trilinear_topology: bool,
+}
+
+impl Method {
+    /// Every method, in the order the command line lists them.
+    pub const ALL: &[Method] = &[Method::Mc33, Method::Classic];
+
+    /// The name the command line and the documentation use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Mc33 => "mc33",
+            Method::Classic => "mc",
+        }
+    }
+
+    /// What the method's meshes are guaranteed to be.
+    pub fn guarantees(self) -> Guarantees {
+        let closed = Guarantees {
+            closed: true,
+            manifold: true,
+            oriented: true,
+            trilinear_topology: false,
+        };
+        match self {
+            Method::Mc33 => Guarantees {
+                trilinear_topology: true,
+                ..closed
+            },
+            Method::Classic => closed,
+        }
+    }
 }
 
 /// How vertex normals are computed.

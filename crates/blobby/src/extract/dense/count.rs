@@ -10,7 +10,7 @@ pub(super) const STREAM_ROW: [usize; 8] = [0, 1, 2, 3, 0, 2, 0, 1]; // node row:
 pub(super) const STREAM_AXIS: [usize; 8] = [0, 0, 0, 0, 1, 1, 2, 2];
 
 /// For each cell edge, its stream and its offset along x (0 or 1).
-pub(super) const EDGE_STREAM: [[u8; 2]; 12] = {
+pub(crate) const EDGE_STREAM: [[u8; 2]; 12] = {
     let mut out = [[0u8; 2]; 12];
     let mut e = 0;
     while e < 12 {

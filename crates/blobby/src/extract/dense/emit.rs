@@ -2,6 +2,14 @@
 //! vertex of each cell edge found by rank in its edge stream.
 
 use super::*;
+#[cfg(target_arch = "x86_64")]
+use crate::hw::simd::{self, Avx512, V4};
+
+/// The proof of AVX-512 that [`emit_row_with`] is given when compiled for it.
+#[cfg(target_arch = "x86_64")]
+type Cpu = Option<Avx512>;
+#[cfg(not(target_arch = "x86_64"))]
+type Cpu = Option<()>;
 
 /// Where the triangles and added vertices of the cells go (a part's window of the mesh's
 /// triangles: [`WinOut`]).
@@ -105,21 +113,17 @@ pub(super) fn emit_row<N: Nodes, O: CellOut>(
         k,
     };
     #[cfg(target_arch = "x86_64")]
-    if simd::available() {
-        #[allow(unsafe_code)]
-        // SAFETY: the CPU has the features `emit_row_v4` is compiled for.
-        return unsafe {
-            if flip {
-                emit_row_v4::<true, N, O>(row, cell, out)
-            } else {
-                emit_row_v4::<false, N, O>(row, cell, out)
-            }
+    if let Some(cpu) = Avx512::detect() {
+        return if flip {
+            cpu.run(RowV4::<true, _, _> { row, cell, out })
+        } else {
+            cpu.run(RowV4::<false, _, _> { row, cell, out })
         };
     }
     if flip {
-        emit_row_with::<true, false, N, O>(row, cell, out)
+        emit_row_with::<true, false, N, O>(None, row, cell, out)
     } else {
-        emit_row_with::<false, false, N, O>(row, cell, out)
+        emit_row_with::<false, false, N, O>(None, row, cell, out)
     }
 }
 
@@ -137,24 +141,34 @@ pub(super) struct CellRow<'a, N> {
 /// [`emit_row`] compiled for AVX-512 (with its vector popcount), the inline
 /// triangulations' vertex numbers found by vector ranks and permutes ([`simd::corners`]).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512vpopcntdq")]
-pub(super) fn emit_row_v4<const FLIP: bool, N: Nodes, O: CellOut>(
-    row: CellRow<'_, N>,
-    cell: &mut CellPolygons,
-    out: &mut O,
-) -> u64 {
-    emit_row_with::<FLIP, true, N, O>(row, cell, out)
+struct RowV4<'r, 'a, const FLIP: bool, N, O> {
+    row: CellRow<'a, N>,
+    cell: &'r mut CellPolygons,
+    out: &'r mut O,
 }
 
-/// The body of [`emit_row`]; with `SIMD` (only inside [`emit_row_v4`]) a cell with an
-/// inline triangulation of at most four triangles takes its corners' vertex numbers from
+#[cfg(target_arch = "x86_64")]
+impl<const FLIP: bool, N: Nodes, O: CellOut> V4 for RowV4<'_, '_, FLIP, N, O> {
+    type Out = u64;
+
+    #[inline(always)]
+    fn run(self, cpu: Avx512) -> u64 {
+        emit_row_with::<FLIP, true, N, O>(Some(cpu), self.row, self.cell, self.out)
+    }
+}
+
+/// The body of [`emit_row`]; with `SIMD` (only inside [`RowV4`], given `cpu`) a cell with
+/// an inline triangulation of at most four triangles takes its corners' vertex numbers from
 /// [`simd::corners`].
 #[inline(always)]
 pub(super) fn emit_row_with<const FLIP: bool, const SIMD: bool, N: Nodes, O: CellOut>(
+    cpu: Cpu,
     row: CellRow<'_, N>,
     cell: &mut CellPolygons,
     out: &mut O,
 ) -> u64 {
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = cpu;
     let CellRow {
         nodes,
         frame,
@@ -192,13 +206,11 @@ pub(super) fn emit_row_with<const FLIP: bool, const SIMD: bool, N: Nodes, O: Cel
             rows[1][w] ^ rows[3][w],
         ];
         #[cfg(target_arch = "x86_64")]
-        let word = SIMD.then(|| {
-            #[allow(unsafe_code)]
-            // SAFETY: `SIMD` is set only inside `emit_row_v4`, on a CPU with its features.
-            unsafe {
-                simd::word(&masks, &before)
-            }
-        });
+        let word = if SIMD {
+            cpu.map(|cpu| simd::word(cpu, &masks, &before))
+        } else {
+            None
+        };
         while active != 0 {
             let b = active.trailing_zeros() as usize;
             active &= active - 1;
@@ -228,10 +240,8 @@ pub(super) fn emit_row_with<const FLIP: bool, const SIMD: bool, N: Nodes, O: Cel
             if packed != 0 {
                 let count = (packed & 15) as usize;
                 #[cfg(target_arch = "x86_64")]
-                if let (Some(word), true) = (word, count <= 4) {
-                    #[allow(unsafe_code)]
-                    // SAFETY: as for `word`.
-                    let corners = unsafe { simd::corners::<FLIP>(word, b, packed) };
+                if let (Some(cpu), Some(word), true) = (cpu, word, count <= 4) {
+                    let corners = simd::corners::<FLIP>(cpu, word, b, packed);
                     out.corners(count, &corners);
                     continue;
                 }

@@ -42,11 +42,9 @@ mod classify;
 mod count;
 mod emit;
 mod place;
-#[cfg(target_arch = "x86_64")]
-#[allow(unsafe_code)]
-mod simd;
 
 pub(crate) use classify::*;
+pub(crate) use count::EDGE_STREAM;
 use count::*;
 use emit::*;
 pub(crate) use place::*;
@@ -446,6 +444,191 @@ fn append_added_vertices(
     Ok(())
 }
 
+/// Where a node row is in its part's slab: row `(j, k)`, the slab's layers `k0..k1`, its
+/// index `r` in the slab, its state, and the slab's first vertex.
+#[derive(Clone, Copy)]
+struct RowAt {
+    j: usize,
+    k: usize,
+    k0: usize,
+    k1: usize,
+    r: usize,
+    state: u8,
+    first: usize,
+}
+
+/// Places the vertices of the crossed edges that node row `at` (bits `cur`) completes: its
+/// x edges, the y edges of the row before, the z edges of the row one layer back (the slab's
+/// rows so far in `st`, `off` and `mixed`), and records where each run starts in `start`.
+/// Returns how many of them lie on the grid's outer faces.
+#[inline(always)]
+fn place_row_edges<N: Nodes>(
+    sh: &Shared<'_, N>,
+    v: &mut PartVertices<'_>,
+    (st, off, mixed): (&[u8], &[u32], &[u64]),
+    start: &mut [[u32; 3]],
+    cur: &[u64],
+    at: RowAt,
+) -> u64 {
+    let RowAt {
+        j,
+        k,
+        k0,
+        k1,
+        r,
+        state: cs,
+        first: before,
+    } = at;
+    let (nodes, place) = (sh.nodes, &sh.place);
+    let [nx, ny, nz] = nodes.dims();
+    let words = nx.div_ceil(64);
+    let stored = |rr| slab_row(st, off, mixed, sh.uniform, rr);
+    let mut boundary = 0;
+    // Vertices on the grid's outer faces: all those of a row lying on one
+    // (seen across the edges' axis), else those on edges at the row's two
+    // ends (none for x edges).
+    let on_j = j == 0 || j + 1 == ny;
+    let on_k = k == 0 || k + 1 == nz;
+    let here_at = |v: &PartVertices| (v.pos.end() - before) as u32;
+    if k < k1 {
+        // x edges of this row.
+        let here = nodes.row_rel(j, k);
+        start[r][0] = here_at(v);
+        if cs == 2 {
+            for_each_bit(
+                words,
+                |w| x_edge_word(cur, w, nx),
+                |i| {
+                    let t = param(here(i), here(i + 1));
+                    place.push::<0>(v, i, j, k, t);
+                },
+            );
+            if on_j || on_k {
+                boundary += (here_at(v) - start[r][0]) as u64;
+            }
+        }
+        // y edges of the row before.
+        if j > 0 {
+            start[r - 1][1] = here_at(v);
+            if cs == 2 || st[r - 1] != cs {
+                let back = nodes.row_rel(j - 1, k);
+                let lower = stored(r - 1);
+                place.push_between::<1>(v, lower, cur, j - 1, k, back, &here);
+                boundary += if on_k {
+                    (here_at(v) - start[r - 1][1]) as u64
+                } else {
+                    ends_crossed(lower, cur, nx)
+                };
+            }
+        }
+    }
+    // z edges of the row one layer back.
+    if k > k0 {
+        let rb = r - ny;
+        start[rb][2] = here_at(v);
+        if cs == 2 || st[rb] != cs {
+            let (back, here) = (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
+            let lower = stored(rb);
+            place.push_between::<2>(v, lower, cur, j, k - 1, back, here);
+            boundary += if on_j {
+                (here_at(v) - start[rb][2]) as u64
+            } else {
+                ends_crossed(lower, cur, nx)
+            };
+        }
+    }
+    boundary
+}
+
+/// What a part keeps of the slab it writes: per row, its state, its place among the rows
+/// with both signs, the starts of its runs of x, y and z vertices (from the slab's first
+/// vertex, number `first`).
+struct SlabRows<'a> {
+    st: &'a [u8],
+    off: &'a [u32],
+    mixed: &'a [u64],
+    start: &'a [[u32; 3]],
+    first: u32,
+}
+
+/// The next slab's first layer: the bits and state of each row.
+struct NextLayer<'a> {
+    bits: &'a [u64],
+    state: &'a [u8],
+}
+
+/// The triangles of a slab's last cell layer (`k`, layer `kl` of the slab), now that the slab's
+/// vertices are all placed: the next slab's first layer numbers its x and y edges'
+/// vertices from here on (into `xs` and `ys`), per row its x edges' then the y edges' of the
+/// row before. Returns the cells crossed.
+#[inline(always)]
+fn last_cell_layer<N: Nodes>(
+    sh: &Shared<'_, N>,
+    cell: &mut CellPolygons,
+    v: &mut PartVertices<'_>,
+    slab: SlabRows<'_>,
+    next: NextLayer<'_>,
+    (xs, ys): (&mut [u32], &mut [u32]),
+    (k, kl): (usize, usize),
+) -> u64 {
+    let nodes = sh.nodes;
+    let [nx, ny, _] = nodes.dims();
+    let words = nx.div_ceil(64);
+    let top_row = |j: usize| &next.bits[j * words..][..words];
+    let mut at = v.pos.end() as u32;
+    for j in 0..ny {
+        xs[j] = at;
+        let row = top_row(j);
+        at += (0..words)
+            .map(|w| x_edge_word(row, w, nx).count_ones())
+            .sum::<u32>();
+        if j > 0 {
+            ys[j - 1] = at;
+            let lower = top_row(j - 1);
+            at += (0..words)
+                .map(|w| (lower[w] ^ row[w]).count_ones())
+                .sum::<u32>();
+        }
+    }
+    let mut out = WinOut {
+        tris: &mut v.tris,
+        xpos: &mut v.xpos,
+        fix: &mut v.fix,
+    };
+    let mut cells = 0;
+    for j in 0..ny - 1 {
+        let r0 = kl * ny + j;
+        let states = [
+            slab.st[r0],
+            slab.st[r0 + 1],
+            next.state[j],
+            next.state[j + 1],
+        ];
+        if states.iter().all(|&x| x == states[0]) && states[0] != 2 {
+            continue;
+        }
+        let stored = |rr| slab_row(slab.st, slab.off, slab.mixed, sh.uniform, rr);
+        let rows = [stored(r0), stored(r0 + 1), top_row(j), top_row(j + 1)];
+        let (a, b) = (slab.start[r0], slab.start[r0 + 1]);
+        let at = slab.first;
+        let sbase = [
+            a[0] + at,
+            b[0] + at,
+            xs[j],
+            xs[j + 1],
+            a[1] + at,
+            ys[j],
+            a[2] + at,
+            b[2] + at,
+        ];
+        let frame = sh.place.frame;
+        cells += emit_row(
+            sh.flip, nodes, frame, cell, sh.rule, rows, sbase, j, k, &mut out,
+        );
+    }
+    cells
+}
+
 /// Where `parts` runs of slabs of about equal `work` start, and where the last ends: the
 /// first slab of each part is the first whose middle lies past its share of the work; every
 /// part has a slab at least.
@@ -517,6 +700,25 @@ impl<N: Nodes> Shared<'_, N> {
         }
     }
 
+    /// Whether a part writing into `v` should stop before its next layer: the vertices found
+    /// so far by every part (position and normal) would outgrow the memory limit, or another
+    /// part found a value that cannot be meshed. `reported`: this part's vertices already
+    /// added to `found`.
+    #[inline]
+    fn stop_at_layer(&self, v: &PartVertices<'_>, reported: &mut u64) -> bool {
+        let held = v.pos.len() as u64;
+        let total = self.found.fetch_add(held - *reported, Ordering::Relaxed) + (held - *reported);
+        *reported = held;
+        let tri_bytes = v.tris.len() as u64 * 12;
+        if total.saturating_mul(24).saturating_add(tri_bytes) > self.opts.memory_limit
+            || self.too_large.load(Ordering::Relaxed)
+        {
+            self.too_large.store(true, Ordering::Relaxed);
+            return true;
+        }
+        self.bad.load(Ordering::Relaxed)
+    }
+
     /// One more step of progress.
     fn step(&self) {
         let d = self.done.fetch_add(1, Ordering::Relaxed) + 1;
@@ -547,7 +749,6 @@ fn fused_part<N: Nodes>(
     v: &mut PartVertices<'_>,
 ) -> (u64, u64) {
     let nodes = sh.nodes;
-    let place = &sh.place;
     let [nx, ny, nz] = nodes.dims();
     let words = nx.div_ceil(64);
     let slab_rows = ny * SLAB;
@@ -588,21 +789,7 @@ fn fused_part<N: Nodes>(
             let before = v.pos.end();
             let mut prev_state = 0u8;
             for k in k0..k1 + top {
-                // Stop once the vertices found so far (position and normal) would outgrow
-                // the memory limit.
-                let held = v.pos.len() as u64;
-                let total =
-                    sh.found.fetch_add(held - reported, Ordering::Relaxed) + (held - reported);
-                reported = held;
-                let tri_bytes = v.tris.len() as u64 * 12;
-                if total.saturating_mul(24).saturating_add(tri_bytes) > sh.opts.memory_limit
-                    || sh.too_large.load(Ordering::Relaxed)
-                {
-                    sh.too_large.store(true, Ordering::Relaxed);
-                    return;
-                }
-                if sh.bad.load(Ordering::Relaxed) {
-                    // Another part found a value that cannot be meshed.
+                if sh.stop_at_layer(v, &mut reported) {
                     return;
                 }
                 // The bits of this layer, where the counting pass kept them.
@@ -634,61 +821,18 @@ fn fused_part<N: Nodes>(
                         top_bits[j * words..][..words].copy_from_slice(&cur);
                         top_state[j] = cs;
                     }
+                    let at = RowAt {
+                        j,
+                        k,
+                        k0,
+                        k1,
+                        r,
+                        state: cs,
+                        first: before,
+                    };
+                    boundary += place_row_edges(sh, v, (&st, &off, &mixed), &mut start, &cur, at);
                     // The bits of row `rr` of this slab, stored or uniform.
                     let stored = |rr| slab_row(&st, &off, &mixed, sh.uniform, rr);
-                    // Vertices on the grid's outer faces: all those of a row lying on one
-                    // (seen across the edges' axis), else those on edges at the row's two
-                    // ends (none for x edges).
-                    let on_j = j == 0 || j + 1 == ny;
-                    let on_k = k == 0 || k + 1 == nz;
-                    let here_at = |v: &PartVertices| (v.pos.end() - before) as u32;
-                    if k < k1 {
-                        // x edges of this row.
-                        let here = nodes.row_rel(j, k);
-                        start[r][0] = here_at(v);
-                        if cs == 2 {
-                            for_each_bit(
-                                words,
-                                |w| x_edge_word(&cur, w, nx),
-                                |i| {
-                                    let t = param(here(i), here(i + 1));
-                                    place.push::<0>(v, i, j, k, t);
-                                },
-                            );
-                            if on_j || on_k {
-                                boundary += (here_at(v) - start[r][0]) as u64;
-                            }
-                        }
-                        // y edges of the row before.
-                        if j > 0 {
-                            start[r - 1][1] = here_at(v);
-                            if cs == 2 || st[r - 1] != cs {
-                                let back = nodes.row_rel(j - 1, k);
-                                let lower = stored(r - 1);
-                                place.push_between::<1>(v, lower, &cur, j - 1, k, back, &here);
-                                boundary += if on_k {
-                                    (here_at(v) - start[r - 1][1]) as u64
-                                } else {
-                                    ends_crossed(lower, &cur, nx)
-                                };
-                            }
-                        }
-                    }
-                    // z edges of the row one layer back.
-                    if k > k0 {
-                        let rb = r - ny;
-                        start[rb][2] = here_at(v);
-                        if cs == 2 || st[rb] != cs {
-                            let (back, here) = (nodes.row_rel(j, k - 1), nodes.row_rel(j, k));
-                            let lower = stored(rb);
-                            place.push_between::<2>(v, lower, &cur, j, k - 1, back, here);
-                            boundary += if on_j {
-                                (here_at(v) - start[rb][2]) as u64
-                            } else {
-                                ends_crossed(lower, &cur, nx)
-                            };
-                        }
-                    }
                     // Triangles and added vertices of cell row (j - 1, k - 1), whose four
                     // node rows are now classified and twelve edges' vertices placed (the
                     // slab's last cell layer waits for the next slab's first vertex numbers).
@@ -718,54 +862,26 @@ fn fused_part<N: Nodes>(
                 }
             }
             if top == 1 {
-                // The last cell layer, now that the slab's vertices are all placed: the next
-                // slab's first layer numbers its x and y edges' vertices from here on, per
-                // row its x edges' then the y edges' of the row before.
-                let top_row = |j: usize| &top_bits[j * words..][..words];
-                let mut at = v.pos.end() as u32;
-                for j in 0..ny {
-                    xs[j] = at;
-                    let row = top_row(j);
-                    at += (0..words)
-                        .map(|w| x_edge_word(row, w, nx).count_ones())
-                        .sum::<u32>();
-                    if j > 0 {
-                        ys[j - 1] = at;
-                        let lower = top_row(j - 1);
-                        at += (0..words)
-                            .map(|w| (lower[w] ^ row[w]).count_ones())
-                            .sum::<u32>();
-                    }
-                }
-                let k = k1 - 1;
-                let mut out = WinOut {
-                    tris: &mut v.tris,
-                    xpos: &mut v.xpos,
-                    fix: &mut v.fix,
+                let slab = SlabRows {
+                    st: &st,
+                    off: &off,
+                    mixed: &mixed,
+                    start: &start,
+                    first: before as u32,
                 };
-                for j in 0..ny - 1 {
-                    let r0 = (k - k0) * ny + j;
-                    let states = [st[r0], st[r0 + 1], top_state[j], top_state[j + 1]];
-                    if states.iter().all(|&x| x == states[0]) && states[0] != 2 {
-                        continue;
-                    }
-                    let stored = |rr| slab_row(&st, &off, &mixed, sh.uniform, rr);
-                    let rows = [stored(r0), stored(r0 + 1), top_row(j), top_row(j + 1)];
-                    let (a, b) = (start[r0], start[r0 + 1]);
-                    let at = before as u32;
-                    let sbase = [
-                        a[0] + at,
-                        b[0] + at,
-                        xs[j],
-                        xs[j + 1],
-                        a[1] + at,
-                        ys[j],
-                        a[2] + at,
-                        b[2] + at,
-                    ];
-                    let c = &mut cell;
-                    cells += emit_row(flip, nodes, frame, c, rule, rows, sbase, j, k, &mut out);
-                }
+                let next = NextLayer {
+                    bits: &top_bits,
+                    state: &top_state,
+                };
+                cells += last_cell_layer(
+                    sh,
+                    &mut cell,
+                    v,
+                    slab,
+                    next,
+                    (&mut xs, &mut ys),
+                    (k1 - 1, k1 - 1 - k0),
+                );
             }
             sh.write_ns
                 .fetch_add(t0.elapsed().as_nanos() as u64, Ordering::Relaxed);
@@ -1213,7 +1329,7 @@ mod tests {
                     // has them; other tests running meanwhile may take either).
                     #[cfg(target_arch = "x86_64")]
                     for threads in [1, 2] {
-                        use super::simd::SCALAR_ONLY;
+                        use crate::hw::simd::SCALAR_ONLY;
                         use std::sync::atomic::Ordering;
                         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads);
                         let mut mesh = Mesh::new();

@@ -1,33 +1,79 @@
 //! AVX-512 for the row passes' cells (chosen at run time; the scalar code gives the same
 //! numbers).
+//!
+//! [`Avx512`] is the proof that the CPU has the features: only [`Avx512::detect`] makes one.
+//! With it, [`Avx512::run`] runs a [`V4`] body compiled for those features, and [`word`] and
+//! [`corners`] are safe to call.
 
-use super::EDGE_STREAM;
+use crate::extract::dense::EDGE_STREAM;
 use std::arch::x86_64::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Set (tests) to use the scalar code whatever the CPU has.
 pub(crate) static SCALAR_ONLY: AtomicBool = AtomicBool::new(false);
 
-/// Whether the CPU has AVX-512 with its vector popcount (and the scalar code is not
-/// asked for).
+/// The CPU has AVX-512 with its vector popcount.
+#[derive(Clone, Copy)]
+pub(crate) struct Avx512(());
+
+impl Avx512 {
+    /// `Some` where the CPU has AVX-512 with its vector popcount (and the scalar code is not
+    /// asked for).
+    #[inline]
+    pub(crate) fn detect() -> Option<Avx512> {
+        (is_x86_feature_detected!("avx512f")
+            && is_x86_feature_detected!("avx512vpopcntdq")
+            && !SCALAR_ONLY.load(Ordering::Relaxed))
+        .then_some(Avx512(()))
+    }
+
+    /// Runs `body` compiled for AVX-512 with its vector popcount.
+    #[inline]
+    pub(crate) fn run<B: V4>(self, body: B) -> B::Out {
+        // SAFETY: an `Avx512` exists only where the CPU has the features `run_v4` is
+        // compiled for.
+        unsafe { run_v4(body) }
+    }
+}
+
+/// Code to compile for AVX-512 ([`Avx512::run`]): its `run` should be `#[inline(always)]`,
+/// so that it is compiled inside the function with the features.
+pub(crate) trait V4 {
+    type Out;
+    fn run(self, cpu: Avx512) -> Self::Out;
+}
+
 #[inline]
-pub(super) fn available() -> bool {
-    is_x86_feature_detected!("avx512f")
-        && is_x86_feature_detected!("avx512vpopcntdq")
-        && !SCALAR_ONLY.load(Ordering::Relaxed)
+#[target_feature(enable = "avx512f,avx512vpopcntdq")]
+fn run_v4<B: V4>(body: B) -> B::Out {
+    body.run(Avx512(()))
+}
+
+/// [`word_v4`], for code that has an [`Avx512`].
+#[inline(always)]
+pub(crate) fn word(_: Avx512, masks: &[u64; 8], before: &[u32; 8]) -> Word {
+    // SAFETY: the `Avx512` proves the CPU has the features.
+    unsafe { word_v4(masks, before) }
+}
+
+/// [`corners_v4`], for code that has an [`Avx512`].
+#[inline(always)]
+pub(crate) fn corners<const FLIP: bool>(_: Avx512, w: Word, b: usize, packed: u64) -> [u32; 16] {
+    // SAFETY: the `Avx512` proves the CPU has the features.
+    unsafe { corners_v4::<FLIP>(w, b, packed) }
 }
 
 /// One word of a cell row: its eight edge streams' crossed-edge bits, and each stream's
 /// vertex number at the word's first position.
 #[derive(Clone, Copy)]
-pub(super) struct Word {
+pub(crate) struct Word {
     masks: __m512i,
     before: __m512i,
 }
 
 #[inline]
 #[target_feature(enable = "avx512f")]
-pub(super) fn word(masks: &[u64; 8], before: &[u32; 8]) -> Word {
+fn word_v4(masks: &[u64; 8], before: &[u32; 8]) -> Word {
     // SAFETY: the loads read exactly the two arrays.
     unsafe {
         Word {
@@ -44,7 +90,7 @@ pub(super) fn word(masks: &[u64; 8], before: &[u32; 8]) -> Word {
 /// crossed edges below bit `b`, and one more for an edge at dx = 1 that is crossed.
 #[inline]
 #[target_feature(enable = "avx512f,avx512vpopcntdq")]
-pub(super) fn corners<const FLIP: bool>(w: Word, b: usize, packed: u64) -> [u32; 16] {
+fn corners_v4<const FLIP: bool>(w: Word, b: usize, packed: u64) -> [u32; 16] {
     // Lane q (corner q % 3 of triangle q / 3) takes the edge named by corner nibble p of
     // the word (bits 4 + 4 p on; bits 0..4 are the count): p = q, or with FLIP the
     // triangle's second and third corners swapped.

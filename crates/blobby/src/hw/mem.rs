@@ -88,7 +88,6 @@ pub(crate) fn fill_in_parts_after<T: Copy + Default, R>(
     // its count of written slots and so keeps `[0, init)` written, and the remaining
     // `[init, n)` were just written with `T::default()`. The parts are gone: they borrowed
     // `vec` for the call to `write` only.
-    #[allow(unsafe_code)]
     unsafe {
         vec.set_len(kept + len);
     }
@@ -226,7 +225,6 @@ pub(crate) fn fill_windows<T: Copy + Default, R>(
     // are written; the sized windows' slots past their counts were just written with
     // `T::default()`, and the open window's count is at most its slots. The windows are gone:
     // they borrowed `vec` for the call to `write` only.
-    #[allow(unsafe_code)]
     unsafe {
         vec.set_len(at + written);
     }
@@ -430,7 +428,6 @@ fn advise_within<T>(v: &mut [T], align: usize, min_bytes: usize, advice: Advice)
     // protection: MADV_HUGEPAGE only which page size later faults use, MADV_POPULATE_WRITE
     // maps the pages now as write faults would (pages already mapped are left alone). The
     // result is ignored (EINVAL where the kernel has no THP, or before Linux 5.14).
-    #[allow(unsafe_code)]
     unsafe {
         libc::madvise(lo as *mut libc::c_void, hi - lo, flag);
     }
