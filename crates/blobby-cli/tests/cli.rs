@@ -134,6 +134,17 @@ fn one_and_two_threads_give_the_same_bytes() {
     assert_eq!(outputs[2], outputs[3]);
 }
 
+/// The `--timings` object a run printed on stderr, and its line.
+fn timings(r: &std::process::Output) -> (serde_json::Value, String) {
+    let line = stderr(r)
+        .lines()
+        .find(|l| l.starts_with('{'))
+        .unwrap_or_default()
+        .to_owned();
+    let t = serde_json::from_str(&line).expect("timings JSON");
+    (t, line)
+}
+
 #[test]
 fn mesh_then_info_reports_a_closed_manifold() {
     let d = tmpdir("info");
@@ -147,12 +158,7 @@ fn mesh_then_info_reports_a_closed_manifold() {
         "--timings",
     ]);
     assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
-    let line = stderr(&r)
-        .lines()
-        .find(|l| l.starts_with('{'))
-        .unwrap_or_default()
-        .to_owned();
-    let t: serde_json::Value = serde_json::from_str(&line).expect("timings JSON");
+    let (t, _) = timings(&r);
     assert!(t["extract"].as_f64().is_some());
     let r = blobby(&["info", out.to_str().unwrap(), "--json"]);
     assert_eq!(r.status.code(), Some(0));
@@ -196,12 +202,7 @@ fn volume_is_meshed_in_world_coordinates() {
     ]);
     assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
     // A volume is meshed in row passes: their two passes are timed, and no brick stage.
-    let line = stderr(&r)
-        .lines()
-        .find(|l| l.starts_with('{'))
-        .unwrap_or_default()
-        .to_owned();
-    let t: serde_json::Value = serde_json::from_str(&line).expect("timings JSON");
+    let (t, line) = timings(&r);
     for key in ["count_cpu", "write_cpu", "normals"] {
         assert!(t[key].as_f64().is_some(), "{key} in {line}");
     }
