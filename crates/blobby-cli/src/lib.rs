@@ -313,6 +313,9 @@ pub enum MethodArg {
     SurfaceNets,
     /// Dual contouring: surface nets' vertices on the crossings' tangent planes (sharp edges).
     Dc,
+    /// Continuation: MC33's cells, grown over the surface from the elements (evaluates the
+    /// field near the surface only).
+    Continuation,
 }
 
 /// `--normals`.

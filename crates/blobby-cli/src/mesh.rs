@@ -258,6 +258,7 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             MethodArg::Rmt => Method::Rmt,
             MethodArg::SurfaceNets => Method::SurfaceNets,
             MethodArg::Dc => Method::Dc,
+            MethodArg::Continuation => Method::Continuation,
         },
         normals: match a.normals {
             NormalsArg::Gradient => NormalMode::Gradient,

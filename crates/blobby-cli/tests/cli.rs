@@ -701,7 +701,16 @@ fn every_method_meshes_every_example_and_a_scan_closed() {
         .collect();
     inputs.sort();
     inputs.push(vec!["--volume".into(), scan, "--iso".into(), "0".into()]);
-    for method in ["mc33", "mc", "mt6", "mt5", "rmt", "surface-nets", "dc"] {
+    for method in [
+        "mc33",
+        "mc",
+        "mt6",
+        "mt5",
+        "rmt",
+        "surface-nets",
+        "dc",
+        "continuation",
+    ] {
         for input in &inputs {
             let out = d.join("m.ply");
             let mut args: Vec<&str> = vec!["mesh"];
@@ -756,7 +765,16 @@ fn compare_measures_every_method_against_a_fine_reference() {
     let names: Vec<&str> = rows.iter().map(|m| m["method"].as_str().unwrap()).collect();
     assert_eq!(
         names,
-        ["mc33", "mc", "mt6", "mt5", "rmt", "surface-nets", "dc"]
+        [
+            "mc33",
+            "mc",
+            "mt6",
+            "mt5",
+            "rmt",
+            "surface-nets",
+            "dc",
+            "continuation"
+        ]
     );
     for m in rows {
         let what = &m["method"];

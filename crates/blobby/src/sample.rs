@@ -81,8 +81,40 @@ pub trait BrickSource: Sync {
         true
     }
 
+    /// False when the surface cannot cross the box between grid nodes `lo` and `hi` (a
+    /// finer [`BrickSource::may_cross`], for drivers that visit less than bricks). The
+    /// default answers true.
+    fn may_cross_nodes(&self, lo: [u32; 3], hi: [u32; 3]) -> bool {
+        let _ = (lo, hi);
+        true
+    }
+
     /// The value at a grid node, for central-difference normals; indices are clamped to the grid.
     fn node(&self, i: i64, j: i64, k: i64) -> f32;
+
+    /// The `n`³ node values from grid node `lo` on (x fastest; nodes past the grid's end hold
+    /// those of its last node plane) into `out`, the same numbers as [`BrickSource::fill`]
+    /// gives them: what a driver that visits small blocks of cells reads. The default reads
+    /// [`BrickSource::node`] node by node.
+    fn fill_at(&self, lo: [u32; 3], n: usize, out: &mut [f32]) {
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    out[x + n * (y + n * z)] = self.node(
+                        lo[0] as i64 + x as i64,
+                        lo[1] as i64 + y as i64,
+                        lo[2] as i64 + z as i64,
+                    );
+                }
+            }
+        }
+    }
+
+    /// Appends world points near which the inside may lie ([`crate::field::Field::seeds`]);
+    /// the default gives none.
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        let _ = out;
+    }
 
     /// The value (relative to the level) at a world point between the nodes, where the
     /// source knows it (a field does; a grid of samples does not).
@@ -193,10 +225,47 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
         r.lo < 0.0 && r.hi >= 0.0
     }
 
+    fn may_cross_nodes(&self, lo: [u32; 3], hi: [u32; 3]) -> bool {
+        let g = &self.grid;
+        let at = |n: [u32; 3]| g.position(n[0] as f32, n[1] as f32, n[2] as f32);
+        let r = self.field.range(&Aabb::new(at(lo), at(hi)));
+        r.lo < 0.0 && r.hi >= 0.0
+    }
+
     fn node(&self, i: i64, j: i64, k: i64) -> f32 {
         let c = |v: i64, a: usize| v.clamp(0, self.grid.dims[a] as i64 - 1) as f32;
         self.field
             .value(self.grid.position(c(i, 0), c(j, 1), c(k, 2)))
+    }
+
+    fn fill_at(&self, lo: [u32; 3], n: usize, out: &mut [f32]) {
+        assert!(n <= MAX_FILL_NODES, "a fill of {n} nodes per axis");
+        let g = &self.grid;
+        // The nodes as `fill_nodes` makes them.
+        let axis = |a: usize| -> [f32; MAX_FILL_NODES] {
+            std::array::from_fn(|x| {
+                let i = (lo[a] as usize + x).min(g.dims[a] as usize - 1);
+                g.origin[a] + i as f32 * g.spacing[a]
+            })
+        };
+        let (xs, ys, zs) = (axis(0), axis(1), axis(2));
+        let bx = Aabb::new(
+            Vec3::new(xs[0], ys[0], zs[0]),
+            Vec3::new(xs[n - 1], ys[n - 1], zs[n - 1]),
+        );
+        let lattice = Lattice {
+            xs: &xs[..n],
+            ys: &ys[..n],
+            zs: &zs[..n],
+        };
+        self.field
+            .values_on_lattice(&bx, &lattice, &mut out[..n * n * n]);
+        self.evaluated
+            .fetch_add((n * n * n) as u64, Ordering::Relaxed);
+    }
+
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        self.field.seeds(out);
     }
 
     fn value(&self, p: Vec3) -> Option<f32> {

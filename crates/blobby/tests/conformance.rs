@@ -411,6 +411,16 @@ fn check(vol: &Vol, what: &str) -> Result<(), String> {
                     vol.v
                 ));
             }
+            if method == Method::Continuation {
+                // Without seeds every block is searched: MC33's mesh, found cell by cell.
+                let (mc33, _) = mesh_of(vol, Method::Mc33, path);
+                if let Some(d) = m.difference(&mc33, 0.0) {
+                    return Err(format!(
+                        "{what}, continuation by {path:?} is not MC33's mesh: {d}\nvalues {:?} dims {:?}",
+                        vol.v, vol.dims
+                    ));
+                }
+            }
             if !g.trilinear_topology {
                 continue;
             }
@@ -606,7 +616,7 @@ fn surfaces_cut_by_the_grid_boundary_stay_manifold() {
                 let (m, stats) = extract_by(dims, &v, method, path, NormalMode::Grid);
                 let r = validate(&m);
                 let what = format!("{n}, {method:?} by {path:?}");
-                assert!(stats.boundary_crossings > 0, "{what}");
+                assert!(stats.boundary_crossings > 0, "{what}: {r}");
                 assert!(r.boundary_edges > 0, "{what}: {r}");
                 assert!(keeps(&r, method.guarantees(), false), "{what}: {r}");
             }

@@ -4,7 +4,8 @@
 //! frames included).
 
 use blobby::extract::{
-    ExtractOptions, Inside, Method, NormalMode, VolumeOptions, extract_field, extract_volume,
+    ExtractOptions, FieldSampling, Inside, Method, NormalMode, VolumeOptions, extract_field,
+    extract_volume,
 };
 use blobby::field::{Field, Sdf, Transformed};
 use blobby::grid::Resolution;
@@ -286,6 +287,55 @@ fn every_method_refuses_values_that_cannot_be_meshed() {
         match extract(&src, &opts) {
             Err(ExtractError::Input(m)) => assert!(m.contains("not finite"), "{method:?}: {m}"),
             other => panic!("{method:?}: {:?}", other.map(|(m, _)| m.triangles.len())),
+        }
+    }
+}
+
+/// The scenes of `examples/` and Blender's anchors (`tests/data/blender/`), built.
+fn scene_fields() -> Vec<(String, Box<dyn Field>)> {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut paths: Vec<_> = ["../../examples", "tests/data/blender"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(root.join(d)).expect("a folder of scenes"))
+        .map(|e| e.expect("an entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    paths.sort();
+    paths
+        .into_iter()
+        .map(|p| {
+            let scene = blobby::scene::load(&p).expect("a scene");
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            (name, scene.build().expect("a field"))
+        })
+        .collect()
+}
+
+#[test]
+fn continuation_finds_every_component_and_gives_mc33s_mesh_on_every_scene() {
+    // Seeded from the elements (and the low points between weak ones), then from the blocks
+    // no found surface enters: the same cells as MC33 over the whole grid, so the same mesh.
+    let scenes = scene_fields();
+    assert!(scenes.len() >= 9, "{} scenes", scenes.len());
+    for (name, field) in &scenes {
+        for res in [Resolution::Cells(48), Resolution::Cells(97)] {
+            let opts = |method| ExtractOptions {
+                method,
+                field_sampling: FieldSampling::Bricks,
+                ..Default::default()
+            };
+            let mc33 = extract_field(field.as_ref(), res, &opts(Method::Mc33)).unwrap();
+            let cont = extract_field(field.as_ref(), res, &opts(Method::Continuation)).unwrap();
+            let r = validate(&cont);
+            assert!(r.is_closed_manifold(), "{name} {res:?}: {r}");
+            assert_eq!(
+                r.component_count(),
+                validate(&mc33).component_count(),
+                "{name} {res:?}"
+            );
+            if let Some(d) = cont.difference(&mc33, 1e-6) {
+                panic!("{name} {res:?}: continuation is not MC33's mesh: {d}");
+            }
         }
     }
 }

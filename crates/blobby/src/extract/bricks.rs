@@ -268,16 +268,8 @@ impl<R: Rule> Emit for BrickOut<'_, R> {
         let owner = (0..3).fold(0u8, |m, a| {
             m | (((ln[a] == BRICK && self.base[a] + ln[a] != self.cells[a]) as u8) << a)
         });
-        if let Some([s0, s1]) = R::segment(kind) {
-            // On the grid's outer faces: the segment stays in a first or last node plane.
-            if (0..3).any(|a| {
-                s0[a] == s1[a] && {
-                    let c = g[a] + s0[a] as u64;
-                    c == 0 || c + 1 == dims[a]
-                }
-            }) {
-                bm.boundary_crossings += 1;
-            }
+        if on_outer_face::<R>(kind, g, dims) {
+            bm.boundary_crossings += 1;
         }
         bm.owner.push(owner);
         if owner == 0 && ln.contains(&0) {
@@ -453,9 +445,22 @@ fn brick_cells<R: Rule>(
     (!bm.tris.is_empty()).then_some(bm)
 }
 
+/// Whether a vertex of `kind` anchored at grid node `g` lies on the grid's outer faces: its
+/// segment stays in a first or last node plane (a kind anywhere in a cell never does).
+pub(super) fn on_outer_face<R: Rule>(kind: usize, g: [u64; 3], dims: [u64; 3]) -> bool {
+    R::segment(kind).is_some_and(|[s0, s1]| {
+        (0..3).any(|a| {
+            s0[a] == s1[a] && {
+                let c = g[a] + s0[a] as u64;
+                c == 0 || c + 1 == dims[a]
+            }
+        })
+    })
+}
+
 /// World position of cell-local point `p` in the cell at node `c`, computed in f64 so that the
 /// small offsets of tied crossings survive the rounding to f32.
-fn world(grid: &Grid3, c: [usize; 3], p: Vec3) -> Vec3 {
+pub(super) fn world(grid: &Grid3, c: [usize; 3], p: Vec3) -> Vec3 {
     let o = grid.origin.as_dvec3();
     let h = grid.spacing.as_dvec3();
     let i = glam::DVec3::new(c[0] as f64, c[1] as f64, c[2] as f64) + p.as_dvec3();
@@ -585,13 +590,18 @@ fn merge<R: Rule>(
                 .map(|b| {
                     (0..b.keys.len())
                         .filter(|&i| b.owner[i] == 0)
-                        .map(|i| vertex_normal::<R>(src, grid, b, i, mode).to_array())
+                        .map(|i| {
+                            vertex_normal::<R>(src, grid, b.keys[i], b.ts[i], b.positions[i], mode)
+                                .to_array()
+                        })
                         .collect()
                 })
                 .collect();
             per.into_iter().for_each(|v| normals.extend(v));
             for &(_, bi, li) in &orphans {
-                normals.push(vertex_normal::<R>(src, grid, &bricks[bi], li, mode).to_array());
+                let b = &bricks[bi];
+                let n = vertex_normal::<R>(src, grid, b.keys[li], b.ts[li], b.positions[li], mode);
+                normals.push(n.to_array());
             }
             fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
             mesh.normals = normals;
@@ -627,15 +637,19 @@ pub(super) fn fill_zero_normals(
     }
 }
 
-fn vertex_normal<R: Rule>(
+/// The normal of the vertex keyed `key` (`u64::MAX`: added by a cell), at parameter `t` of its
+/// kind's segment and world position `p`: the source's gradient, or the grid's central
+/// differences interpolated along the segment (for a kind anywhere in a cell, at `p`).
+pub(super) fn vertex_normal<R: Rule>(
     src: &dyn BrickSource,
     grid: &Grid3,
-    b: &BrickMesh,
-    i: usize,
+    key: u64,
+    t: f32,
+    p: Vec3,
     mode: NormalMode,
 ) -> Vec3 {
     if mode == NormalMode::Gradient {
-        if let Some(g) = src.gradient(b.positions[i]) {
+        if let Some(g) = src.gradient(p) {
             return g.normalize_or_zero();
         }
     }
@@ -653,13 +667,12 @@ fn vertex_normal<R: Rule>(
         }
         v
     };
-    let key = b.keys[i];
     if key == u64::MAX {
         // An added vertex: the faces around it give its normal.
         return Vec3::ZERO;
     }
     let Some([s0, s1]) = R::segment((key % R::KINDS as u64) as usize) else {
-        return grid_gradient(src, grid, b.positions[i]).normalize_or_zero();
+        return grid_gradient(src, grid, p).normalize_or_zero();
     };
     let node = key / R::KINDS as u64;
     let g = [
@@ -669,7 +682,6 @@ fn vertex_normal<R: Rule>(
     ]
     .map(|c| c as i64);
     let at = |s: [u8; 3]| [0, 1, 2].map(|a| g[a] + s[a] as i64);
-    let t = b.ts[i];
     (cd(at(s0)) * (1.0 - t) + cd(at(s1)) * t).normalize_or_zero()
 }
 
@@ -719,6 +731,26 @@ impl<N: Nodes> BrickSource for NodesSource<'_, N> {
         let d = self.nodes.dims();
         let c = |v: i64, a: usize| v.clamp(0, d[a] as i64 - 1) as usize;
         self.nodes.rel(c(i, 0), c(j, 1), c(k, 2))
+    }
+
+    fn fill_at(&self, lo: [u32; 3], n: usize, out: &mut [f32]) {
+        let d = self.nodes.dims();
+        let mut bad = false;
+        for z in 0..n {
+            let k = (lo[2] as usize + z).min(d[2] - 1);
+            for y in 0..n {
+                let j = (lo[1] as usize + y).min(d[1] - 1);
+                let rel = self.nodes.row_rel(j, k);
+                for x in 0..n {
+                    let v = rel((lo[0] as usize + x).min(d[0] - 1));
+                    bad |= v.is_nan() || v.abs() > f32::MAX / 4.0;
+                    out[x + n * (y + n * z)] = v;
+                }
+            }
+        }
+        if bad {
+            self.bad.store(true, Ordering::Relaxed);
+        }
     }
 }
 

@@ -18,6 +18,7 @@
 
 mod bricks;
 pub mod cell;
+mod continuation;
 pub(crate) mod dense;
 mod dual;
 mod rule;
@@ -70,6 +71,13 @@ pub enum Method {
     /// [`Method::SurfaceNets`] placed where the tangent planes at their crossings meet best,
     /// so sharp edges and corners stay sharp.
     Dc,
+    /// Continuation (Bloomenthal; Blender's metaball tessellator): Marching Cubes 33's cells,
+    /// found by walking from the scene's seeds (element centres) to the surface and growing
+    /// over it cell by cell, then from the blocks of cells no found surface enters that the
+    /// field's bounds cannot rule out: the field is evaluated near the surface only. The mesh
+    /// is [`Method::Mc33`]'s for every component found (see `continuation.rs` for what may be
+    /// missed); on arrays and scans every component is found.
+    Continuation,
 }
 
 /// What a method's meshes are guaranteed to be, for a surface that stays inside the grid
@@ -101,6 +109,7 @@ impl Method {
         Method::Rmt,
         Method::SurfaceNets,
         Method::Dc,
+        Method::Continuation,
     ];
 
     /// The name the command line and the documentation use.
@@ -113,6 +122,7 @@ impl Method {
             Method::Rmt => "rmt",
             Method::SurfaceNets => "surface-nets",
             Method::Dc => "dc",
+            Method::Continuation => "continuation",
         }
     }
 
@@ -134,7 +144,8 @@ impl Method {
             | Method::Mt5
             | Method::Rmt
             | Method::SurfaceNets
-            | Method::Dc => closed,
+            | Method::Dc
+            | Method::Continuation => closed,
         }
     }
 }
@@ -411,6 +422,9 @@ fn run_rule(
             bricks::run(src, &dual::Dual { sharp: false }, candidates, opts, mesh)
         }
         Method::Dc => bricks::run(src, &dual::Dual { sharp: true }, candidates, opts, mesh),
+        Method::Continuation => {
+            continuation::run(src, &rule::Marching(CellRule::Mc33), candidates, opts, mesh)
+        }
     }
 }
 

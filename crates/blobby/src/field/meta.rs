@@ -689,6 +689,41 @@ impl Field for MetaGroupField {
         }
     }
 
+    /// The positive elements' centres; and for each two positive elements that reach each
+    /// other with neither centre inside, the point of the segment between the centres where
+    /// the field is lowest (golden-section search), when it is inside: the blob that two weak
+    /// balls make between them has no element centre in it.
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        let positive: Vec<u32> = (0..self.prep.len() as u32)
+            .filter(|&i| self.prep[i as usize].s > 0.0)
+            .collect();
+        out.extend(positive.iter().map(|&i| self.prep[i as usize].center));
+        let outside: Vec<bool> = (0..self.prep.len())
+            .map(|i| self.prep[i].s > 0.0 && self.value(self.prep[i].center) >= 0.0)
+            .collect();
+        let mut near = Vec::new();
+        for &i in &positive {
+            let a = &self.prep[i as usize];
+            if !outside[i as usize] {
+                continue;
+            }
+            near.clear();
+            match self.grid() {
+                Some(g) => g.gather(&a.support, &self.prep, &mut near),
+                None => near.extend(
+                    (0..self.prep.len() as u32)
+                        .filter(|&j| self.prep[j as usize].support.overlaps(&a.support)),
+                ),
+            }
+            for &j in near.iter().filter(|&&j| j > i && outside[j as usize]) {
+                let (p, v) = lowest_between(self, a.center, self.prep[j as usize].center);
+                if v < 0.0 {
+                    out.push(p);
+                }
+            }
+        }
+    }
+
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
         match self.grid() {
             Some(grid) => GATHER.with(|s| {
@@ -704,6 +739,31 @@ impl Field for MetaGroupField {
             }
         }
     }
+}
+
+/// The point of the segment `a`-`b` where `f` is lowest (golden-section search, 24 steps:
+/// the segment shrunk to about 1e-5 of its length) and the value there.
+fn lowest_between(f: &MetaGroupField, a: Vec3, b: Vec3) -> (Vec3, f32) {
+    const G: f32 = 0.618_034;
+    let at = |t: f32| f.value(a.lerp(b, t));
+    let (mut lo, mut hi) = (0.0f32, 1.0f32);
+    let (mut x1, mut x2) = (hi - G * (hi - lo), lo + G * (hi - lo));
+    let (mut f1, mut f2) = (at(x1), at(x2));
+    for _ in 0..24 {
+        if f1 < f2 {
+            hi = x2;
+            (x2, f2) = (x1, f1);
+            x1 = hi - G * (hi - lo);
+            f1 = at(x1);
+        } else {
+            lo = x1;
+            (x1, f1) = (x2, f2);
+            x2 = lo + G * (hi - lo);
+            f2 = at(x2);
+        }
+    }
+    let t = 0.5 * (lo + hi);
+    (a.lerp(b, t), at(t))
 }
 
 #[cfg(test)]

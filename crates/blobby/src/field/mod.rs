@@ -83,6 +83,17 @@ pub trait Field: Send + Sync {
     fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
         lattice.with_points(|points| self.values_in(region, points, out));
     }
+
+    /// Appends points near which the inside may lie: where a polygoniser that walks from
+    /// seeds starts (continuation), and where one that samples a lattice looks for blobs
+    /// that fall between its nodes. A metaball group gives its elements' centres, and for
+    /// two elements that reach each other with neither centre inside, the point between
+    /// them where the group's field is lowest when it is inside there; a primitive gives
+    /// its centre. Seeds are hints: a seed may be outside, and a part of the inside may
+    /// have none. The default gives none.
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        let _ = out;
+    }
 }
 
 /// The points `(xs[i], ys[j], zs[k])`, `i` fastest: the nodes of a brick.
@@ -157,6 +168,9 @@ macro_rules! forward_field {
             }
             fn outside_lower_bound(&self, d: f32) -> f32 {
                 (**self).outside_lower_bound(d)
+            }
+            fn seeds(&self, out: &mut Vec<Vec3>) {
+                (**self).seeds(out)
             }
         }
     };

@@ -289,6 +289,14 @@ impl Field for Csg {
             });
         })
     }
+    /// Every operand's seeds for a union; the first operand's for an intersection or a
+    /// difference (the inside lies in it).
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        match self.op {
+            CsgOp::Union | CsgOp::SmoothUnion(_) => self.children.iter().for_each(|c| c.seeds(out)),
+            _ => self.children[0].seeds(out),
+        }
+    }
 }
 
 /// A field moved by `translation`, `rotation` and a per-axis `scale` (applied in that order
@@ -354,6 +362,13 @@ impl Field for Transformed {
     }
     fn values(&self, points: &[Vec3], out: &mut [f32]) {
         self.values_in(&Aabb::INFINITE, points, out);
+    }
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        let from = out.len();
+        self.child.seeds(out);
+        for p in &mut out[from..] {
+            *p = self.translation + self.rot * (*p * self.scale);
+        }
     }
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
         let local_region = if region.is_finite() {

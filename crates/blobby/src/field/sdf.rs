@@ -175,6 +175,17 @@ impl Field for Sdf {
         }
     }
 
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        match *self {
+            Sdf::Sphere { .. }
+            | Sdf::Box { .. }
+            | Sdf::RoundedBox { .. }
+            | Sdf::Cylinder { .. } => out.push(Vec3::ZERO),
+            Sdf::Torus { major, .. } => out.push(Vec3::new(major, 0.0, 0.0)),
+            Sdf::Capsule { a, .. } => out.push(a),
+            Sdf::Plane { .. } => {}
+        }
+    }
     fn range(&self, b: &Aabb) -> Interval {
         if let Sdf::Plane { normal, offset } = *self {
             let c = normal.dot(b.center()) - offset;

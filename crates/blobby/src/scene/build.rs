@@ -571,6 +571,9 @@ impl Field for WithBounds {
     fn values_on_lattice(&self, region: &Aabb, lattice: &Lattice<'_>, out: &mut [f32]) {
         self.inner.values_on_lattice(region, lattice, out)
     }
+    fn seeds(&self, out: &mut Vec<Vec3>) {
+        self.inner.seeds(out)
+    }
 }
 
 /// The field of an empty scene: outside everywhere.
