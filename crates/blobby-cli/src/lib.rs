@@ -152,6 +152,15 @@ pub struct MeshArgs {
     /// How a scene's field is sampled (scenes).
     #[arg(long, value_enum, default_value_t = SamplingArg::Auto)]
     pub sampling: SamplingArg,
+    /// Do not look for blobs that fall between the grid's nodes (scenes; Marching Cubes and
+    /// continuation look for them from the elements and mesh them on a finer grid).
+    #[arg(long)]
+    pub no_blobs: bool,
+    /// Move each vertex to the field's own root on its grid edge in this many steps of a
+    /// bracketed root finder, instead of interpolating the node values linearly (scenes;
+    /// Marching Cubes and continuation). 0 to 16; 3 is plenty.
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u32).range(0..=16))]
+    pub refine: u32,
     /// Close surfaces cut by the volume's boundary (volumes).
     #[arg(long)]
     pub close: bool,

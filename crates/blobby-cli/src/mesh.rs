@@ -271,6 +271,8 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             SamplingArg::Bricks => FieldSampling::Bricks,
             SamplingArg::Dense => FieldSampling::Dense,
         },
+        find_blobs: !a.no_blobs,
+        refine_steps: a.refine,
         ..Default::default()
     };
     let mut timings = Timings::new();
@@ -278,6 +280,11 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         if a.sampling != SamplingArg::Auto {
             return Err(bad(anyhow!(
                 "--sampling applies to scenes only (a volume is already one dense array)"
+            )));
+        }
+        if a.refine > 0 || a.no_blobs {
+            return Err(bad(anyhow!(
+                "--refine and --no-blobs apply to scenes only (a volume's values between its samples are not known)"
             )));
         }
         let levels = parse_levels(&a.iso)?;
@@ -350,6 +357,32 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         }
         if mesh.triangles.is_empty() && !quiet {
             say!("warning: {}", empty_scene_message(&*field, &grid));
+        }
+        let b = stats.blobs;
+        if b.added > 0 && !quiet {
+            say!(
+                "{} blob{} between the grid's nodes meshed on a finer grid",
+                b.added,
+                if b.added == 1 { "" } else { "s" }
+            );
+        }
+        if b.over_budget && !quiet {
+            say!(
+                "warning: more than {} blobs fall between the grid's nodes (the cells are larger than many elements), none meshed; use a finer resolution",
+                b.candidates - 1
+            );
+        } else if b.skipped + b.too_small > 0 && !quiet {
+            say!(
+                "warning: {} blob{} between the grid's nodes not meshed ({} next to another surface, {} smaller than a cell); use a finer resolution",
+                b.skipped + b.too_small,
+                if b.skipped + b.too_small == 1 {
+                    ""
+                } else {
+                    "s"
+                },
+                b.skipped,
+                b.too_small
+            );
         }
         timings.insert("extract".into(), t.elapsed().as_secs_f64().into());
         (vec![("surface".to_owned(), mesh)], targets)

@@ -731,8 +731,19 @@ fn every_method_meshes_every_example_and_a_scan_closed() {
             assert!(v["volume"].as_f64().is_some_and(|x| x > 0.0), "{what}: {v}");
         }
     }
-    // Bad input to a method: a name it does not know, a resolution too fine.
+    // Bad input to a method: a name it does not know, a resolution too fine, refinement
+    // past its limit or of a volume.
     expect_bad_input(&d, &["mesh", &inputs[0][0], "--method", "mt4"], &["mt4"]);
+    expect_bad_input(
+        &d,
+        &["mesh", &inputs[0][0], "--refine", "17"],
+        &["--refine"],
+    );
+    let scan_args = &inputs.last().unwrap()[..];
+    let mut refine_scan: Vec<&str> = vec!["mesh"];
+    refine_scan.extend(scan_args.iter().map(|s| s.as_str()));
+    refine_scan.extend(["--refine", "3"]);
+    expect_bad_input(&d, &refine_scan, &["--refine", "scenes only"]);
     expect_bad_input(
         &d,
         &[
@@ -851,4 +862,56 @@ fn compare_measures_every_method_against_a_fine_reference() {
     ]);
     assert_eq!(r.status.code(), Some(2));
     assert!(stderr(&r).contains("`marching`, expected one of mc33, mc, mt6"));
+}
+
+#[test]
+fn a_blob_between_the_nodes_is_meshed_and_said_and_refinement_moves_the_vertices() {
+    let d = tmpdir("blobs");
+    // Two weak balls whose blob (about 0.2 across) has neither centre in it, at cube size
+    // 0.2: found from the elements and meshed on a finer grid, unless asked not to.
+    let scene = write(
+        &d,
+        "weak.toml",
+        b"[mesh]\ncell_size = 0.2\n[[group]]\nkernel = \"blender\"\nthreshold = 0.6\nelement = [\n  { center = [0, 0, 0], radius = 1.0, stiffness = 0.41 },\n  { center = [0.5543277195067721, 0.22961005941905386, 0], radius = 1.0, stiffness = 0.41 },\n]\n",
+    );
+    let out = d.join("m.ply");
+    let o = out.to_str().unwrap();
+    let info = |o: &str| -> serde_json::Value {
+        serde_json::from_slice(&blobby(&["info", o, "--json"]).stdout).unwrap()
+    };
+    let r = blobby(&["mesh", &scene, "-o", o]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("1 blob between the grid's nodes"),
+        "{}",
+        stderr(&r)
+    );
+    let v = info(o);
+    assert_eq!(v["components"].as_array().unwrap().len(), 1, "{v}");
+    assert_eq!(v["boundary_edges"], 0);
+    let r = blobby(&["mesh", &scene, "--no-blobs", "-o", o, "--quiet"]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    assert_eq!(info(o)["triangle_count"], 0);
+    // Refinement keeps the mesh closed and its counts, and moves its vertices.
+    let ring = examples().join("blobs.toml");
+    let mut sizes = Vec::new();
+    for refine in ["0", "3"] {
+        let r = blobby(&[
+            "mesh",
+            ring.to_str().unwrap(),
+            "--resolution",
+            "40",
+            "--refine",
+            refine,
+            "-o",
+            o,
+            "--quiet",
+        ]);
+        assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+        let v = info(o);
+        assert_eq!(v["boundary_edges"], 0, "{v}");
+        sizes.push((v["triangle_count"].clone(), v["area"].as_f64().unwrap()));
+    }
+    assert_eq!(sizes[0].0, sizes[1].0);
+    assert_ne!(sizes[0].1, sizes[1].1);
 }

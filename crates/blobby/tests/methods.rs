@@ -339,3 +339,140 @@ fn continuation_finds_every_component_and_gives_mc33s_mesh_on_every_scene() {
         }
     }
 }
+
+#[test]
+fn a_blob_between_the_nodes_is_found_from_the_seeds_and_meshed_closed() {
+    // Two weak balls (neither centre inside) make a blob about 0.2 across around their
+    // midpoint; a big ball stands apart. At cube size 0.2 no node is inside the blob.
+    let scene = blobby::scene::parse(
+        r#"
+[[group]]
+kernel = "blender"
+threshold = 0.6
+element = [
+  { center = [0, 0, 0], radius = 1.0, stiffness = 0.41 },
+  { center = [0.5543277195067721, 0.22961005941905386, 0], radius = 1.0, stiffness = 0.41 },
+  { center = [4, 0, 0], radius = 1.5 },
+]
+"#,
+        "blob.toml",
+    )
+    .unwrap();
+    let field = scene.build().unwrap();
+    let fine = extract_field(
+        field.as_ref(),
+        Resolution::CellSize(0.01),
+        &Default::default(),
+    )
+    .unwrap();
+    let fine_rep = validate(&fine);
+    assert_eq!(fine_rep.component_count(), 2, "{fine_rep}");
+    let blob_volume = fine_rep.volume
+        - validate(
+            &extract_field(
+                &blobby::scene::parse(
+                    "[[group]]\nkernel = \"blender\"\nthreshold = 0.6\nelement = [{ center = [4, 0, 0], radius = 1.5 }]\n",
+                    "ball.toml",
+                )
+                .unwrap()
+                .build()
+                .unwrap(),
+                Resolution::CellSize(0.01),
+                &Default::default(),
+            )
+            .unwrap(),
+        )
+        .volume;
+    assert!(blob_volume > 0.001, "{blob_volume}");
+    for method in [Method::Mc33, Method::Classic, Method::Continuation] {
+        for find_blobs in [true, false] {
+            let opts = ExtractOptions {
+                method,
+                find_blobs,
+                ..Default::default()
+            };
+            // Nodes 0.1 off the blob's centre along every axis: all outside it.
+            let mid = Vec3::new(0.277_163_86, 0.114_805_03, 0.0);
+            let grid = blobby::grid::Grid3 {
+                origin: mid - Vec3::splat(2.1),
+                spacing: Vec3::splat(0.2),
+                dims: [44, 22, 22],
+            };
+            let src = blobby::sample::FieldSource::new(field.as_ref(), grid);
+            let (m, stats) = blobby::extract::extract(&src, &opts).unwrap();
+            let r = validate(&m);
+            let what = format!("{method:?}, find_blobs {find_blobs}");
+            assert!(r.is_closed_manifold(), "{what}: {r}");
+            assert_eq!(r.component_count(), 1 + find_blobs as usize, "{what}: {r}");
+            assert_eq!(stats.blobs.added, find_blobs as u64, "{what}");
+            assert_eq!(m.normals.len(), m.positions.len(), "{what}");
+            if find_blobs {
+                // The blob's own volume, from the mesh less the big ball's.
+                let ball: f64 = r.components.iter().map(|c| c.volume).fold(0.0, f64::max);
+                let blob = r.volume - ball;
+                assert!(
+                    (blob - blob_volume).abs() < 0.35 * blob_volume,
+                    "{what}: blob {blob} against {blob_volume}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn refining_on_the_field_puts_the_vertices_on_the_surface_and_keeps_the_mesh() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/blender");
+    let load = |name: &str| {
+        blobby::scene::load(&root.join(name))
+            .unwrap()
+            .build()
+            .unwrap()
+    };
+    // The mean distance of the vertices from the surface, to first order.
+    let off = |f: &dyn Field, m: &Mesh| {
+        m.positions
+            .iter()
+            .map(|&p| {
+                let p = Vec3::from(p);
+                (f.value(p) / f.gradient(p).length().max(1e-6)).abs() as f64
+            })
+            .sum::<f64>()
+            / m.positions.len() as f64
+    };
+    let few = load("few.toml");
+    for method in [Method::Mc33, Method::Classic, Method::Continuation] {
+        let opts = |refine_steps| ExtractOptions {
+            method,
+            refine_steps,
+            ..Default::default()
+        };
+        let plain = extract_field(few.as_ref(), Resolution::CellSize(0.1), &opts(0)).unwrap();
+        let refined = extract_field(few.as_ref(), Resolution::CellSize(0.1), &opts(4)).unwrap();
+        assert_eq!(
+            plain.triangles, refined.triangles,
+            "{method:?}: the same connectivity"
+        );
+        let r = validate(&refined);
+        assert!(r.is_closed_manifold(), "{method:?}: {r}");
+        let (a, b) = (off(few.as_ref(), &plain), off(few.as_ref(), &refined));
+        assert!(
+            b < a / 20.0,
+            "{method:?}: vertices {a} then {b} from the surface"
+        );
+    }
+    // A small blob, whose field is far from linear over a cell: its area nearer the truth.
+    let blob = load("seedmiss.toml");
+    let area = |cell: f32, refine_steps| {
+        let opts = ExtractOptions {
+            refine_steps,
+            ..Default::default()
+        };
+        validate(&extract_field(blob.as_ref(), Resolution::CellSize(cell), &opts).unwrap()).area
+    };
+    let truth = area(0.004, 0);
+    let (plain, refined) = (area(0.05, 0), area(0.05, 3));
+    assert!(
+        (refined - truth).abs() < 0.7 * (plain - truth).abs(),
+        "area {plain} then {refined}, against {truth}"
+    );
+}

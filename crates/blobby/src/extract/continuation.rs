@@ -176,6 +176,12 @@ impl<'a> Front<'a> {
         Ok(())
     }
 
+    /// Starts the front at cell `c` (refused past the grid) and grows it.
+    pub(super) fn start(&mut self, c: [i64; 3]) -> Result<(), ExtractError> {
+        self.push(c)?;
+        self.grow()
+    }
+
     /// Grows the front from the pending cells until every crossed cell connected to them
     /// across crossed faces is found.
     fn grow(&mut self) -> Result<(), ExtractError> {

@@ -16,16 +16,19 @@
 //! the grid. With [`Method::Mc33`] the mesh also has the topology of the trilinear
 //! interpolant's isosurface in every cell (see [`cell`]).
 
+mod blobs;
 mod bricks;
 pub mod cell;
 mod continuation;
 pub(crate) mod dense;
 mod dual;
+mod refine;
 mod rule;
 mod sampled;
 mod tetra;
 mod volume;
 
+pub use blobs::BlobStats;
 pub use volume::{
     Inside, VolumeOptions, extract_volume, extract_volume_into, extract_volume_stats,
 };
@@ -203,6 +206,15 @@ pub struct ExtractOptions {
     pub cancel: Option<Arc<AtomicBool>>,
     /// How fields are sampled (the mesh is the same either way, up to vertex order).
     pub field_sampling: FieldSampling,
+    /// Look for the blobs a lattice misses because none of its nodes is inside them, from
+    /// the field's seeds, and mesh them on a finer lattice (`blobs.rs`; Marching Cubes and
+    /// continuation). Default true; a field without seeds has none to find.
+    pub find_blobs: bool,
+    /// Steps of a bracketed root finder (Illinois) that move each vertex on a grid edge to
+    /// the field's own root on that edge (`refine.rs`; Marching Cubes and continuation on
+    /// fields, whose value between nodes is known). 0, the default, keeps the linear
+    /// interpolation of the node values.
+    pub refine_steps: u32,
 }
 
 impl Default for ExtractOptions {
@@ -214,6 +226,8 @@ impl Default for ExtractOptions {
             progress: None,
             cancel: None,
             field_sampling: FieldSampling::Auto,
+            find_blobs: true,
+            refine_steps: 0,
         }
     }
 }
@@ -225,6 +239,8 @@ impl std::fmt::Debug for ExtractOptions {
             .field("normals", &self.normals)
             .field("memory_limit", &self.memory_limit)
             .field("field_sampling", &self.field_sampling)
+            .field("find_blobs", &self.find_blobs)
+            .field("refine_steps", &self.refine_steps)
             .finish_non_exhaustive()
     }
 }
@@ -295,6 +311,10 @@ pub struct ExtractStats {
     /// Crossed grid edges on the grid's outer faces: when not zero, the surface reaches the
     /// edge of the grid and the mesh is open there (give larger bounds, or close the volume).
     pub boundary_crossings: u64,
+    /// The blobs between the lattice's nodes that were looked for ([`ExtractOptions::find_blobs`]).
+    pub blobs: BlobStats,
+    /// Vertices moved to the field's root on their edge ([`ExtractOptions::refine_steps`]).
+    pub refined: u64,
 }
 
 /// Samples `field` at `res` (one cell of margin around its bounds) and extracts its zero set.
@@ -389,10 +409,30 @@ pub fn extract_into(
         bricks: candidates,
         culled,
     } = candidate_bricks(src, nb);
-    if marching.is_some() && use_dense(src, &grid, candidates.len(), opts)? {
-        return extract_sampled(src, &grid, nb, &candidates, &culled, opts, mesh);
+    let mut stats = if marching.is_some() && use_dense(src, &grid, candidates.len(), opts)? {
+        extract_sampled(src, &grid, nb, &candidates, &culled, opts, mesh)?
+    } else {
+        run_rule(src, &candidates, opts, mesh)?
+    };
+    let cells = match opts.method {
+        Method::Mc33 | Method::Continuation => Some(CellRule::Mc33),
+        Method::Classic => Some(CellRule::Classic),
+        _ => None,
+    };
+    if cells.is_some() && opts.refine_steps > 0 {
+        let t = std::time::Instant::now();
+        let gradient = opts.normals == NormalMode::Gradient;
+        stats.refined = refine::refine(src, opts.refine_steps, gradient, mesh);
+        stats.normals_seconds += t.elapsed().as_secs_f64();
     }
-    run_rule(src, &candidates, opts, mesh)
+    if let Some(cells) = cells.filter(|_| opts.find_blobs) {
+        let t = std::time::Instant::now();
+        // A few hundred evaluations a blob, within a tenth of the lattice's.
+        let budget = (stats.evaluated.max(stats.surface_cells * 8) / 2560).max(64);
+        stats.blobs = blobs::recover(src, &rule::Marching(cells), opts, budget, mesh)?;
+        stats.sample_seconds += t.elapsed().as_secs_f64();
+    }
+    Ok(stats)
 }
 
 /// Runs `opts.method`'s rule on the brick driver over the bricks `candidates` of `src`.

@@ -698,8 +698,17 @@ impl Field for MetaGroupField {
             .filter(|&i| self.prep[i as usize].s > 0.0)
             .collect();
         out.extend(positive.iter().map(|&i| self.prep[i as usize].center));
+        // Without negative elements, one whose own contribution at its centre passes the
+        // threshold has its centre inside: only the weaker ones are evaluated.
+        let any_negative = self.prep.iter().any(|e| e.s < 0.0);
+        let peak = self.kernel.eval(0.0).0;
         let outside: Vec<bool> = (0..self.prep.len())
-            .map(|i| self.prep[i].s > 0.0 && self.value(self.prep[i].center) >= 0.0)
+            .map(|i| {
+                let e = &self.prep[i];
+                e.s > 0.0
+                    && (any_negative || e.s * peak <= self.threshold || e.s.is_nan())
+                    && self.value(e.center) >= 0.0
+            })
             .collect();
         let mut near = Vec::new();
         for &i in &positive {

@@ -208,6 +208,8 @@ fn extract_in_parts<N: Nodes>(
         normals_seconds: t_normals.elapsed().as_secs_f64(),
         row_passes: true,
         boundary_crossings: outs.iter().map(|o| o.boundary).sum(),
+        blobs: Default::default(),
+        refined: 0,
     })
 }
 
