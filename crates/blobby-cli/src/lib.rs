@@ -325,6 +325,9 @@ pub enum MethodArg {
     /// Continuation: MC33's cells, grown over the surface from the elements (evaluates the
     /// field near the surface only).
     Continuation,
+    /// Adaptive octree: fine cells where the surface curves, up to 8 grid cells where it is
+    /// flat, no cracks (closed, manifold; fewer triangles).
+    Octree,
 }
 
 /// `--normals`.

@@ -259,6 +259,7 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
             MethodArg::SurfaceNets => Method::SurfaceNets,
             MethodArg::Dc => Method::Dc,
             MethodArg::Continuation => Method::Continuation,
+            MethodArg::Octree => Method::Octree,
         },
         normals: match a.normals {
             NormalsArg::Gradient => NormalMode::Gradient,
@@ -475,6 +476,9 @@ fn add_stage_times(t: &mut Timings, s: &ExtractStats) {
         let old = t.get(k).and_then(|x| x.as_f64()).unwrap_or(0.0);
         t.insert(k.into(), (old + v).into());
     }
+    // What the field cost: its evaluations at grid nodes (a count, not a time).
+    let old = t.get("evaluated").and_then(|x| x.as_u64()).unwrap_or(0);
+    t.insert("evaluated".into(), (old + s.evaluated).into());
 }
 
 /// Largest body, small pieces, Taubin smoothing, decimation, in that order.

@@ -710,6 +710,7 @@ fn every_method_meshes_every_example_and_a_scan_closed() {
         "surface-nets",
         "dc",
         "continuation",
+        "octree",
     ] {
         for input in &inputs {
             let out = d.join("m.ply");
@@ -738,6 +739,18 @@ fn every_method_meshes_every_example_and_a_scan_closed() {
         &d,
         &["mesh", &inputs[0][0], "--refine", "17"],
         &["--refine"],
+    );
+    expect_bad_input(
+        &d,
+        &[
+            "mesh",
+            &inputs[0][0],
+            "--method",
+            "octree",
+            "--resolution",
+            "5000",
+        ],
+        &["octree", "depth 13", "limit of 12"],
     );
     let scan_args = &inputs.last().unwrap()[..];
     let mut refine_scan: Vec<&str> = vec!["mesh"];
@@ -784,7 +797,8 @@ fn compare_measures_every_method_against_a_fine_reference() {
             "rmt",
             "surface-nets",
             "dc",
-            "continuation"
+            "continuation",
+            "octree"
         ]
     );
     for m in rows {

@@ -476,3 +476,38 @@ fn refining_on_the_field_puts_the_vertices_on_the_surface_and_keeps_the_mesh() {
         "area {plain} then {refined}, against {truth}"
     );
 }
+
+#[test]
+fn the_octree_merges_flat_cells_without_cracks() {
+    // A large sphere and a box: flat enough for leaves of several sizes, which must meet
+    // without cracks (closed), with fewer triangles than the same tetrahedra on the uniform
+    // grid and the area still right.
+    let r = 1.7f64;
+    let sphere = Transformed::new(
+        Box::new(Sdf::Sphere { radius: r as f32 }),
+        Vec3::new(0.1, -0.2, 0.05),
+        Quat::IDENTITY,
+        Vec3::ONE,
+    );
+    let (turned, _, _) = turned_box();
+    let cases: [(&dyn Field, f64); 2] = [(&sphere, 4.0 * PI * r * r), (&turned, 0.0)];
+    for (f, area) in cases {
+        let (oct, oct_rep) = mesh(f, 64, Method::Octree);
+        let (mt6, mt6_rep) = mesh(f, 64, Method::Mt6);
+        assert!(oct_rep.is_closed_manifold(), "{oct_rep}");
+        assert_eq!(oct_rep.component_count(), 1);
+        assert_eq!(oct_rep.genus(), Some(0));
+        assert!(
+            (oct.triangles.len() as f64) < 0.95 * mt6.triangles.len() as f64,
+            "{} against {}",
+            oct.triangles.len(),
+            mt6.triangles.len()
+        );
+        let want = if area > 0.0 { area } else { mt6_rep.area };
+        assert!(
+            (oct_rep.area - want).abs() / want < 0.01,
+            "area {} against {want}",
+            oct_rep.area
+        );
+    }
+}

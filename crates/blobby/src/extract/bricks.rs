@@ -806,7 +806,7 @@ pub(super) fn extract_nodes<N: Nodes>(
 
 /// The grid's central differences at the corners of the cell holding world point `p`,
 /// interpolated trilinearly at `p`.
-fn grid_gradient(src: &dyn BrickSource, grid: &Grid3, p: Vec3) -> Vec3 {
+pub(super) fn grid_gradient(src: &dyn BrickSource, grid: &Grid3, p: Vec3) -> Vec3 {
     let dims = grid.dims.map(|d| d as i64);
     let cd = |n: [i64; 3]| {
         let mut v = Vec3::ZERO;
@@ -832,6 +832,32 @@ fn grid_gradient(src: &dyn BrickSource, grid: &Grid3, p: Vec3) -> Vec3 {
     g
 }
 
+/// Sets `mesh`'s normals as `mode` asks, at its vertices' positions: the source's gradient,
+/// else the grid's ([`grid_gradient`]); faces where both vanish.
+pub(super) fn normals_at_positions(src: &dyn BrickSource, mode: NormalMode, mesh: &mut Mesh) {
+    let grid = *src.grid();
+    match mode {
+        NormalMode::None => mesh.normals.clear(),
+        NormalMode::Faces => crate::mesh::face_normals_into(mesh),
+        mode => {
+            let mut normals: Vec<[f32; 3]> = mesh
+                .positions
+                .par_iter()
+                .map(|&p| {
+                    let p = Vec3::from(p);
+                    let g = match (mode, src.gradient(p)) {
+                        (NormalMode::Gradient, Some(g)) => g,
+                        _ => grid_gradient(src, &grid, p),
+                    };
+                    g.normalize_or_zero().to_array()
+                })
+                .collect();
+            fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
+            mesh.normals = normals;
+        }
+    }
+}
+
 /// Regularised marching tetrahedra's second step, on the marching tetrahedra mesh in
 /// `mesh`: every vertex lies on a segment between two grid nodes and joins the cluster of
 /// the nearer node (its position rounded to the grid); each cluster is merged as far as the
@@ -852,26 +878,7 @@ pub(super) fn regularise(src: &dyn BrickSource, opts: &ExtractOptions, mesh: &mu
         .collect();
     mesh.normals.clear();
     let mut merged = crate::mesh::decimate::cluster_vertices(mesh, &ids);
-    match opts.normals {
-        NormalMode::None => {}
-        NormalMode::Faces => crate::mesh::face_normals_into(&mut merged),
-        mode => {
-            let mut normals: Vec<[f32; 3]> = merged
-                .positions
-                .par_iter()
-                .map(|&p| {
-                    let p = Vec3::from(p);
-                    let g = match (mode, src.gradient(p)) {
-                        (NormalMode::Gradient, Some(g)) => g,
-                        _ => grid_gradient(src, &grid, p),
-                    };
-                    g.normalize_or_zero().to_array()
-                })
-                .collect();
-            fill_zero_normals(&merged.positions, &merged.triangles, &mut normals);
-            merged.normals = normals;
-        }
-    }
+    normals_at_positions(src, opts.normals, &mut merged);
     *mesh = merged;
     t.elapsed().as_secs_f64()
 }

@@ -22,6 +22,7 @@ pub mod cell;
 mod continuation;
 pub(crate) mod dense;
 mod dual;
+mod octree;
 mod refine;
 mod rule;
 mod sampled;
@@ -81,6 +82,11 @@ pub enum Method {
     /// is [`Method::Mc33`]'s for every component found (see `continuation.rs` for what may be
     /// missed); on arrays and scans every component is found.
     Continuation,
+    /// An adaptive octree (Bloomenthal; pruned by the field's bounds as in Fidget): cells as
+    /// fine as the grid where the surface curves or may hide a feature, up to 8 grid cells
+    /// across where it is flat, cut into tetrahedra that meet conformingly across cells of
+    /// different sizes (no cracks), then marching tetrahedra (see `octree.rs`).
+    Octree,
 }
 
 /// What a method's meshes are guaranteed to be, for a surface that stays inside the grid
@@ -113,6 +119,7 @@ impl Method {
         Method::SurfaceNets,
         Method::Dc,
         Method::Continuation,
+        Method::Octree,
     ];
 
     /// The name the command line and the documentation use.
@@ -126,6 +133,7 @@ impl Method {
             Method::SurfaceNets => "surface-nets",
             Method::Dc => "dc",
             Method::Continuation => "continuation",
+            Method::Octree => "octree",
         }
     }
 
@@ -148,7 +156,8 @@ impl Method {
             | Method::Rmt
             | Method::SurfaceNets
             | Method::Dc
-            | Method::Continuation => closed,
+            | Method::Continuation
+            | Method::Octree => closed,
         }
     }
 }
@@ -465,6 +474,7 @@ fn run_rule(
         Method::Continuation => {
             continuation::run(src, &rule::Marching(CellRule::Mc33), candidates, opts, mesh)
         }
+        Method::Octree => octree::run(src, opts, mesh),
     }
 }
 

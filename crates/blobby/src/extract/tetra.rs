@@ -83,6 +83,17 @@ fn tet(mut c: [[u8; 3]; 4]) -> Tet {
     }
 }
 
+/// The axis orders of Kuhn's six tetrahedra of a cube: tetrahedron `p` runs from the lower
+/// corner along `p[0]`, then `p[1]`, then `p[2]`.
+pub(super) const KUHN: [[usize; 3]; 6] = [
+    [0, 1, 2],
+    [0, 2, 1],
+    [1, 0, 2],
+    [1, 2, 0],
+    [2, 0, 1],
+    [2, 1, 0],
+];
+
 /// Marching tetrahedra (see the module's documentation).
 pub(crate) struct Tetra {
     /// The tetrahedra of cubes with `i + j + k` even, and odd.
@@ -94,14 +105,7 @@ impl Tetra {
     /// Six tetrahedra around the main diagonal, in every cube.
     pub(crate) fn six() -> Tetra {
         let mut tets = Vec::new();
-        for p in [
-            [0, 1, 2],
-            [0, 2, 1],
-            [1, 0, 2],
-            [1, 2, 0],
-            [2, 0, 1],
-            [2, 1, 0],
-        ] {
+        for p in KUHN {
             let mut c = [[0u8; 3]; 4];
             for s in 1..4 {
                 c[s] = c[s - 1];
@@ -182,10 +186,6 @@ impl Rule for Tetra {
         for t in tets {
             let v = t.corners.map(|o| c.node(o.map(|x| x as usize)));
             let inside = v.map(|x| x < 0.0);
-            let count = inside.iter().filter(|&&i| i).count();
-            if count == 0 || count == 4 {
-                continue;
-            }
             let mut vertex = |a: usize, b: usize| {
                 let e = t.edges[edge_of(a, b)];
                 out.vertex(e.kind, e.anchor, || {
@@ -196,43 +196,55 @@ impl Rule for Tetra {
                     (s, from + (to - from) * s)
                 })
             };
-            let mut tris = [[0u32; 3]; 2];
-            let n = match count {
-                1 | 3 => {
-                    // The lone corner and the other three in positive order around it
-                    // (an even permutation of the tetrahedron's corners).
-                    let lone = (0..4).find(|&i| inside[i] == (count == 1)).expect("one");
-                    let [j, k, l] = match lone {
-                        0 => [1, 2, 3],
-                        1 => [0, 3, 2],
-                        2 => [0, 1, 3],
-                        _ => [0, 2, 1],
-                    };
-                    let (a, b, d) = (vertex(lone, j), vertex(lone, k), vertex(lone, l));
-                    // Facing away from the lone corner when it is inside, towards it else.
-                    tris[0] = if count == 1 { [a, b, d] } else { [a, d, b] };
-                    1
-                }
-                _ => {
-                    // Inside corners i, j and outside k, l with (i, j, k, l) positively
-                    // oriented: the quad (ik, il, jl, jk) faces the outside corners.
-                    let ins: Vec<usize> = (0..4).filter(|&i| inside[i]).collect();
-                    let outs: Vec<usize> = (0..4).filter(|&i| !inside[i]).collect();
-                    let (i, j) = (ins[0], ins[1]);
-                    let (k, l) = if positive(i, j, outs[0], outs[1]) {
-                        (outs[0], outs[1])
-                    } else {
-                        (outs[1], outs[0])
-                    };
-                    let (ik, il, jl, jk) = (vertex(i, k), vertex(i, l), vertex(j, l), vertex(j, k));
-                    tris = [[ik, il, jl], [ik, jl, jk]];
-                    2
-                }
-            };
-            for tri in &tris[..n] {
-                out.tri(*tri);
+            let (tris, n) = cut(inside, &mut vertex);
+            for t in &tris[..n] {
+                out.tri(*t);
             }
         }
+    }
+}
+
+/// Cuts one positively oriented tetrahedron whose corners are inside where `inside` says (not
+/// all alike): one triangle or two (the first `n`), counter-clockwise seen from outside, over
+/// the vertices `vertex(a, b)` gives for the crossing on the edge between corners `a` and `b`.
+pub(super) fn cut(
+    inside: [bool; 4],
+    vertex: &mut impl FnMut(usize, usize) -> u32,
+) -> ([[u32; 3]; 2], usize) {
+    let mut tris = [[0u32; 3]; 2];
+    let count = inside.iter().filter(|&&i| i).count();
+    match count {
+        1 | 3 => {
+            // The lone corner and the other three in positive order around it (an even
+            // permutation of the tetrahedron's corners).
+            let lone = (0..4).find(|&i| inside[i] == (count == 1)).expect("one");
+            let [j, k, l] = match lone {
+                0 => [1, 2, 3],
+                1 => [0, 3, 2],
+                2 => [0, 1, 3],
+                _ => [0, 2, 1],
+            };
+            let (a, b, d) = (vertex(lone, j), vertex(lone, k), vertex(lone, l));
+            // Facing away from the lone corner when it is inside, towards it else.
+            tris[0] = if count == 1 { [a, b, d] } else { [a, d, b] };
+            (tris, 1)
+        }
+        2 => {
+            // Inside corners i, j and outside k, l with (i, j, k, l) positively oriented:
+            // the quad (ik, il, jl, jk) faces the outside corners.
+            let ins: Vec<usize> = (0..4).filter(|&i| inside[i]).collect();
+            let outs: Vec<usize> = (0..4).filter(|&i| !inside[i]).collect();
+            let (i, j) = (ins[0], ins[1]);
+            let (k, l) = if positive(i, j, outs[0], outs[1]) {
+                (outs[0], outs[1])
+            } else {
+                (outs[1], outs[0])
+            };
+            let (ik, il, jl, jk) = (vertex(i, k), vertex(i, l), vertex(j, l), vertex(j, k));
+            tris = [[ik, il, jl], [ik, jl, jk]];
+            (tris, 2)
+        }
+        _ => (tris, 0),
     }
 }
 
