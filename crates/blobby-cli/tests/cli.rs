@@ -752,6 +752,15 @@ fn every_method_meshes_every_example_and_a_scan_closed() {
         ],
         &["octree", "depth 13", "limit of 12"],
     );
+    // An unbounded scene, refused alike by every method.
+    let plane = write(
+        &d,
+        "plane.toml",
+        b"[[shape]]\ntype = \"plane\"\nnormal = [0, 0, 1]\n",
+    );
+    for method in ["mc33", "mt5", "dc", "continuation", "octree"] {
+        expect_bad_input(&d, &["mesh", &plane, "--method", method], &["bounds"]);
+    }
     let scan_args = &inputs.last().unwrap()[..];
     let mut refine_scan: Vec<&str> = vec!["mesh"];
     refine_scan.extend(scan_args.iter().map(|s| s.as_str()));
