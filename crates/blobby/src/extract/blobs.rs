@@ -125,12 +125,27 @@ pub(super) fn recover<R: Rule>(
     let cells = grid.cells();
     // Fine inside nodes already given to a blob, per level.
     let mut claimed: Vec<KeyMap<()>> = (0..=MAX_SPLIT).map(|_| KeyMap::default()).collect();
+    // One seed per nearest node (many elements may share a centre, or a cell): the first.
+    let d = grid.dims.map(|v| v as u64);
+    let mut by_node: Vec<(u64, u32)> = seeds
+        .iter()
+        .enumerate()
+        .filter_map(|(i, &p)| {
+            let q = (p - grid.origin) / grid.spacing;
+            if !q.is_finite() || (0..3).any(|a| q[a] < 0.0 || q[a] > cells[a] as f32) {
+                return None;
+            }
+            let n = [0, 1, 2].map(|a| (q[a].round() as u64).min(cells[a] as u64));
+            Some((n[0] + d[0] * (n[1] + d[1] * n[2]), i as u32))
+        })
+        .collect();
+    by_node.sort_unstable();
+    by_node.dedup_by_key(|s| s.0);
+    by_node.sort_unstable_by_key(|s| s.1);
     let mut candidates = Vec::new();
-    for p in seeds {
+    for &(_, i) in &by_node {
+        let p = seeds[i as usize];
         let q = (p - grid.origin) / grid.spacing;
-        if !q.is_finite() || (0..3).any(|a| q[a] < 0.0 || q[a] > cells[a] as f32) {
-            continue;
-        }
         let near = [0, 1, 2].map(|a| (q[a].round() as i64).min(cells[a] as i64));
         if src.node(near[0], near[1], near[2]) < 0.0 {
             continue;

@@ -711,6 +711,7 @@ impl Field for MetaGroupField {
             })
             .collect();
         let mut near = Vec::new();
+        let mut searched = 0usize;
         for &i in &positive {
             let a = &self.prep[i as usize];
             if !outside[i as usize] {
@@ -724,7 +725,18 @@ impl Field for MetaGroupField {
                         .filter(|&j| self.prep[j as usize].support.overlaps(&a.support)),
                 ),
             }
-            for &j in near.iter().filter(|&&j| j > i && outside[j as usize]) {
+            // At most a few hundred thousand searches in all, a few dozen per element: each
+            // costs some 26 evaluations, and weak elements piled on one spot must not make
+            // the count quadratic.
+            for &j in near
+                .iter()
+                .filter(|&&j| j > i && outside[j as usize])
+                .take(MAX_PAIRS_PER_ELEMENT)
+            {
+                if searched >= MAX_PAIR_SEARCHES {
+                    return;
+                }
+                searched += 1;
                 let (p, v) = lowest_between(self, a.center, self.prep[j as usize].center);
                 if v < 0.0 {
                     out.push(p);
@@ -749,6 +761,11 @@ impl Field for MetaGroupField {
         }
     }
 }
+
+/// The most neighbours of one element searched for a blob between them ([`Field::seeds`]).
+const MAX_PAIRS_PER_ELEMENT: usize = 32;
+/// The most such searches in one group.
+const MAX_PAIR_SEARCHES: usize = 1 << 18;
 
 /// The point of the segment `a`-`b` where `f` is lowest (golden-section search, 24 steps:
 /// the segment shrunk to about 1e-5 of its length) and the value there.
