@@ -369,12 +369,12 @@ pub fn mesh_command(a: &MeshArgs, quiet: bool) -> Result<()> {
         }
         if b.over_budget && !quiet {
             say!(
-                "warning: more than {} blobs fall between the grid's nodes (the cells are larger than many elements), none meshed; use a finer resolution",
+                "warning: more than {} blobs fall between the grid's nodes (the cells are larger than many elements), none meshed: the grid is too coarse for them; use a finer --resolution or --cell-size",
                 b.candidates - 1
             );
         } else if b.skipped + b.too_small > 0 && !quiet {
             say!(
-                "warning: {} blob{} between the grid's nodes not meshed ({} next to another surface, {} smaller than a cell); use a finer resolution",
+                "warning: {} blob{} between the grid's nodes not meshed ({} next to another surface, {} smaller than a cell): the grid is too coarse for them; use a finer --resolution or --cell-size",
                 b.skipped + b.too_small,
                 if b.skipped + b.too_small == 1 {
                     ""
