@@ -159,6 +159,34 @@ impl<'a, F: Field + ?Sized> FieldSource<'a, F> {
         self.evaluated.load(Ordering::Relaxed)
     }
 
+    /// The `n`³ node values from grid node `lo` on into `out`, through the field's lattice
+    /// evaluation over `region` (by default the nodes' own box). Nodes past the grid are
+    /// clamped onto its last node: the same points as `grid.position(i, j, k)`.
+    fn fill_lattice(&self, lo: [u32; 3], n: usize, region: Option<&Aabb>, out: &mut [f32]) {
+        assert!(n <= MAX_FILL_NODES, "a fill of {n} nodes per axis");
+        let g = &self.grid;
+        let axis = |a: usize| -> [f32; MAX_FILL_NODES] {
+            std::array::from_fn(|x| {
+                let i = (lo[a] as usize + x).min(g.dims[a] as usize - 1);
+                g.origin[a] + i as f32 * g.spacing[a]
+            })
+        };
+        let (xs, ys, zs) = (axis(0), axis(1), axis(2));
+        let own = Aabb::new(
+            Vec3::new(xs[0], ys[0], zs[0]),
+            Vec3::new(xs[n - 1], ys[n - 1], zs[n - 1]),
+        );
+        let lattice = Lattice {
+            xs: &xs[..n],
+            ys: &ys[..n],
+            zs: &zs[..n],
+        };
+        self.field
+            .values_on_lattice(region.unwrap_or(&own), &lattice, &mut out[..n * n * n]);
+        self.evaluated
+            .fetch_add((n * n * n) as u64, Ordering::Relaxed);
+    }
+
     /// The world box of the `size`³ bricks starting at brick `b` (clamped to the grid).
     fn brick_box(&self, b: [u32; 3], size: u32) -> Aabb {
         let lo = [0, 1, 2].map(|a| (b[a] as usize * BRICK) as f32);
@@ -198,25 +226,7 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
         if r.lo >= 0.0 || r.hi < 0.0 {
             return BrickFill::Skip;
         }
-        // The node coordinates along each axis (nodes past the grid are clamped onto its
-        // last node): the nodes are a lattice, the same points as `g.position(i, j, k)`.
-        assert!(n <= MAX_FILL_NODES, "a fill of {n} nodes per axis");
-        let axis = |a: usize| -> [f32; MAX_FILL_NODES] {
-            std::array::from_fn(|x| {
-                let i = (b[a] as usize * BRICK + x).min(g.dims[a] as usize - 1);
-                g.origin[a] + i as f32 * g.spacing[a]
-            })
-        };
-        let (xs, ys, zs) = (axis(0), axis(1), axis(2));
-        let lattice = Lattice {
-            xs: &xs[..n],
-            ys: &ys[..n],
-            zs: &zs[..n],
-        };
-        self.field
-            .values_on_lattice(&bx, &lattice, &mut out[..n * n * n]);
-        self.evaluated
-            .fetch_add((n * n * n) as u64, Ordering::Relaxed);
+        self.fill_lattice(b.map(|v| v * BRICK as u32), n, Some(&bx), out);
         BrickFill::Filled
     }
 
@@ -239,29 +249,7 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
     }
 
     fn fill_at(&self, lo: [u32; 3], n: usize, out: &mut [f32]) {
-        assert!(n <= MAX_FILL_NODES, "a fill of {n} nodes per axis");
-        let g = &self.grid;
-        // The nodes as `fill_nodes` makes them.
-        let axis = |a: usize| -> [f32; MAX_FILL_NODES] {
-            std::array::from_fn(|x| {
-                let i = (lo[a] as usize + x).min(g.dims[a] as usize - 1);
-                g.origin[a] + i as f32 * g.spacing[a]
-            })
-        };
-        let (xs, ys, zs) = (axis(0), axis(1), axis(2));
-        let bx = Aabb::new(
-            Vec3::new(xs[0], ys[0], zs[0]),
-            Vec3::new(xs[n - 1], ys[n - 1], zs[n - 1]),
-        );
-        let lattice = Lattice {
-            xs: &xs[..n],
-            ys: &ys[..n],
-            zs: &zs[..n],
-        };
-        self.field
-            .values_on_lattice(&bx, &lattice, &mut out[..n * n * n]);
-        self.evaluated
-            .fetch_add((n * n * n) as u64, Ordering::Relaxed);
+        self.fill_lattice(lo, n, None, out);
     }
 
     fn seeds(&self, out: &mut Vec<Vec3>) {
