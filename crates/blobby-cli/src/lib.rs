@@ -152,8 +152,9 @@ pub struct MeshArgs {
     /// How a scene's field is sampled (scenes).
     #[arg(long, value_enum, default_value_t = SamplingArg::Auto)]
     pub sampling: SamplingArg,
-    /// Do not look for blobs that fall between the grid's nodes (scenes; Marching Cubes and
-    /// continuation look for them from the elements and mesh them on a finer grid).
+    /// Do not look for blobs that fall between the grid's nodes (scenes; every method but
+    /// surface nets and dual contouring looks for them from the elements and meshes them on
+    /// a finer grid).
     #[arg(long)]
     pub no_blobs: bool,
     /// Move each vertex to the field's own root on its grid edge in this many steps of a

@@ -129,6 +129,28 @@ pub trait BrickSource: Sync {
         None
     }
 
+    /// Values and gradients at world points that all lie inside `region`, where the source
+    /// knows them between the nodes (see [`Field::values_gradients_in`]); `false`, and
+    /// nothing written, where it does not.
+    fn values_gradients(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) -> bool {
+        let _ = (region, points, values, gradients);
+        false
+    }
+
+    /// Values at world points that all lie inside `region`, where the source knows them
+    /// between the nodes (see [`Field::values_in`]); `false`, and nothing written, where it
+    /// does not.
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) -> bool {
+        let _ = (region, points, out);
+        false
+    }
+
     /// All node values as one dense array (x fastest, the grid's node count), when the
     /// source holds them so: extraction then runs in row passes over the array instead of
     /// brick by brick (same mesh, faster).
@@ -262,6 +284,23 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
 
     fn gradient(&self, p: Vec3) -> Option<Vec3> {
         Some(self.field.gradient(p))
+    }
+
+    fn values_gradients(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) -> bool {
+        self.field
+            .values_gradients_in(region, points, values, gradients);
+        true
+    }
+
+    fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) -> bool {
+        self.field.values_in(region, points, out);
+        true
     }
 }
 

@@ -384,11 +384,14 @@ element = [
         )
         .volume;
     assert!(blob_volume > 0.001, "{blob_volume}");
-    for method in [Method::Mc33, Method::Classic, Method::Continuation] {
-        for find_blobs in [true, false] {
+    for &method in Method::ALL {
+        // The dual methods' rules read past a cell: they do not look for blobs.
+        let looks = !matches!(method, Method::SurfaceNets | Method::Dc);
+        for asked in [true, false] {
+            let find_blobs = asked && looks;
             let opts = ExtractOptions {
                 method,
-                find_blobs,
+                find_blobs: asked,
                 ..Default::default()
             };
             // Nodes 0.1 off the blob's centre along every axis: all outside it.

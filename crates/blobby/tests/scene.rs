@@ -49,6 +49,46 @@ fn examples_parse_and_build() {
     }
 }
 
+/// Every example's field (metaball groups, SDF primitives, CSG, transforms) gives in bulk,
+/// over a region, the values and gradients it gives at single points (to rounding).
+#[test]
+fn bulk_values_and_gradients_match_single_points_on_every_example() {
+    for name in EXAMPLES {
+        let field = example(name).build().unwrap();
+        let b = field.bounds();
+        let points: Vec<Vec3> = (0..1000)
+            .map(|i| {
+                let f = i as f32;
+                let t = Vec3::new(
+                    0.5 + 0.5 * (f * 0.37).sin(),
+                    0.5 + 0.5 * (f * 0.71).cos(),
+                    0.5 + 0.5 * (f * 1.13).sin(),
+                );
+                b.min + (b.max - b.min) * t
+            })
+            .collect();
+        let mut values = vec![0.0; points.len()];
+        let mut gradients = vec![Vec3::ZERO; points.len()];
+        field.values_gradients_in(&b, &points, &mut values, &mut gradients);
+        let mut steep = 0;
+        for (k, &p) in points.iter().enumerate() {
+            let (v, g) = (field.value(p), field.gradient(p));
+            assert!(
+                (values[k] - v).abs() <= 1e-4 * (1.0 + v.abs()),
+                "{name} at {p}: {} vs {v}",
+                values[k]
+            );
+            assert!(
+                (gradients[k] - g).length() <= 1e-3 * (1.0 + g.length()),
+                "{name} at {p}: {} vs {g}",
+                gradients[k]
+            );
+            steep += (g.length() > 1e-2) as usize;
+        }
+        assert!(steep > 20, "{name}: {steep} points with a gradient");
+    }
+}
+
 #[test]
 fn examples_mesh_closed_at_default_resolution() {
     for name in EXAMPLES {

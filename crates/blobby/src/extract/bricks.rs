@@ -379,6 +379,16 @@ fn brick_cells<R: Rule>(
     bm.owner.reserve(nv);
     bm.tris.reserve(2 * crossed + 8);
     bm.shared.reserve(nv / 2);
+    rule.brick(
+        &super::rule::BrickNodes {
+            src,
+            grid,
+            origin: base,
+            nodes: &w.nodes[..n * n * n],
+            n,
+        },
+        &mut w.scratch,
+    );
     let mut out = BrickOut::<R> {
         bm: &mut bm,
         slots: &mut w.slots,

@@ -24,7 +24,8 @@
 //! and every quad is made once. Quads are split along their shorter diagonal.
 
 use super::cell::{CellPolygons, CellRule};
-use super::rule::{Cell, Emit, Rule};
+use super::rule::{BrickNodes, Cell, Emit, Rule};
+use crate::field::Aabb;
 use crate::grid::{CORNERS, EDGE_AXIS, EDGES};
 use glam::{DMat3, DVec3, Vec3};
 use std::sync::OnceLock;
@@ -140,16 +141,24 @@ impl Rule for Dual {
     /// where a side must be split (two per face, for each of the three face directions).
     const KINDS: usize = MAX_COMPONENTS + 6;
     const REACH: usize = 1;
-    type Scratch = ();
+    type Scratch = Crossings;
 
-    fn scratch(&self) {}
+    fn scratch(&self) -> Crossings {
+        Crossings::default()
+    }
 
     #[inline]
     fn segment(_: usize) -> Option<[[u8; 3]; 2]> {
         None
     }
 
-    fn cell(&self, c: &Cell<'_>, _: &mut (), out: &mut impl Emit) {
+    fn brick(&self, b: &BrickNodes<'_>, s: &mut Crossings) {
+        if self.sharp {
+            s.fill(b);
+        }
+    }
+
+    fn cell(&self, c: &Cell<'_>, s: &mut Crossings, out: &mut impl Emit) {
         let table = components();
         count_boundary_crossings(c, out);
         for axis in 0..3 {
@@ -177,7 +186,7 @@ impl Rule for Dual {
                 let comp = table.of_edge[config as usize][edges_at()[axis][q]];
                 debug_assert_ne!(comp, NONE);
                 *id = out.vertex(comp as usize, at, || {
-                    let p = self.place(c, at, &v, &table.of_edge[config as usize], comp);
+                    let p = self.place(c, at, &v, &table.of_edge[config as usize], comp, s);
                     (0.0, p + Vec3::from(at.map(|x| x as f32)))
                 });
             }
@@ -315,18 +324,29 @@ impl Dual {
         v: &[f32; 8],
         of_edge: &[u8; 12],
         comp: u8,
+        s: &Crossings,
     ) -> Vec3 {
         let vd = v.map(|x| x as f64);
         let mut points = [DVec3::ZERO; 12];
         let mut ts = [0.0f64; 12];
         let mut edges = [0usize; 12];
+        // Normals worked out for the brick, where it did.
+        let mut known: [Option<Option<DVec3>>; 12] = [None; 12];
         let mut n = 0;
         for e in 0..12 {
             if of_edge[e] == comp {
-                let (t, p) = if self.sharp {
-                    refined_crossing(c, at, &vd, e)
-                } else {
+                let (t, p) = if !self.sharp {
                     super::cell::crossing(&vd, e)
+                } else if let Some(x) = s.get(c, at, e) {
+                    known[n] = x.normal();
+                    let [ia, ib] = EDGES[e];
+                    let (pa, pb) = (
+                        Vec3::from(CORNERS[ia].map(|x| x as f32)),
+                        Vec3::from(CORNERS[ib].map(|x| x as f32)),
+                    );
+                    (x.t, pa + (pb - pa) * x.t)
+                } else {
+                    refined_crossing(c, at, &vd, e)
                 };
                 points[n] = p.as_dvec3();
                 ts[n] = t as f64;
@@ -343,7 +363,10 @@ impl Dual {
         let mut m = DMat3::ZERO;
         let mut rhs = DVec3::ZERO;
         for k in 0..n {
-            let g = self.normal(c, at, edges[k], ts[k], points[k]);
+            let g = match known[k] {
+                Some(g) => g,
+                None => self.normal(c, at, edges[k], ts[k], points[k]),
+            };
             let Some(g) = g else { continue };
             m += DMat3::from_cols(g * g.x, g * g.y, g * g.z);
             rhs += g * g.dot(points[k] - mass);
@@ -401,6 +424,244 @@ impl Dual {
         };
         let len = g.length();
         (len.is_finite() && len > 0.0).then(|| g / len)
+    }
+}
+
+/// The most steps of the root finder on an edge.
+const REFINE_STEPS: usize = 12;
+
+/// A crossed grid edge of one brick, refined on the field, with the unit normal there.
+#[derive(Clone, Copy, Default)]
+struct Crossing {
+    /// The brick that set it ([`Crossings::stamp`]).
+    stamp: u32,
+    /// The parameter along the edge from its lower node.
+    t: f32,
+    /// The unit normal in cell units (NaN where the gradient is zero or not finite).
+    normal: [f64; 3],
+    /// Whether the source gave a gradient (else the cell takes the grid's differences).
+    has_normal: bool,
+}
+
+impl Crossing {
+    /// `None` where the source gave no gradient; `Some(None)` where it is zero.
+    fn normal(&self) -> Option<Option<DVec3>> {
+        let g = DVec3::from(self.normal);
+        self.has_normal.then_some(g.is_finite().then_some(g))
+    }
+}
+
+/// An edge's root finder (the Illinois variant of regula falsi) in flight.
+#[derive(Clone, Copy)]
+struct Search {
+    slot: usize,
+    /// The edge's lower node, in world units, and its axis.
+    node: DVec3,
+    axis: usize,
+    lo: f64,
+    hi: f64,
+    flo: f64,
+    fhi: f64,
+    side: i8,
+    best: f64,
+    fbest: f64,
+    /// The linear estimate, kept where the field gives a value that is not finite.
+    linear: f32,
+    done: bool,
+}
+
+/// Dual contouring's crossings of the brick being meshed: every crossed grid edge between
+/// its filled nodes, refined on the field and with the gradient there, both in bulk
+/// ([`crate::sample::BrickSource::values_gradients`] over the brick's box, so a metaball
+/// group gathers its elements once a round), instead of once per cell around the edge.
+#[derive(Default)]
+pub(crate) struct Crossings {
+    stamp: u32,
+    origin: [usize; 3],
+    n: usize,
+    /// Per filled node and axis.
+    slots: Vec<Crossing>,
+    searches: Vec<Search>,
+    points: Vec<Vec3>,
+    values: Vec<f32>,
+    gradients: Vec<Vec3>,
+}
+
+impl Crossings {
+    /// The crossing of edge `e` of the cell at offset `at` from `c`, where the brick set it.
+    fn get(&self, c: &Cell<'_>, at: [usize; 3], e: usize) -> Option<&Crossing> {
+        if self.stamp == 0 {
+            return None;
+        }
+        let corner = CORNERS[EDGES[e][0]];
+        let mut local = [0usize; 3];
+        for a in 0..3 {
+            let g = c.at[a] + at[a] + corner[a] as usize;
+            local[a] = g.checked_sub(self.origin[a]).filter(|&l| l < self.n)?;
+        }
+        let n = self.n;
+        let x = self
+            .slots
+            .get((local[0] + n * (local[1] + n * local[2])) * 3 + EDGE_AXIS[e])?;
+        (x.stamp == self.stamp).then_some(x)
+    }
+
+    /// Refines every crossed edge between `b`'s nodes, where the source knows its values
+    /// between the nodes (else nothing is set, and cells refine their own edges).
+    fn fill(&mut self, b: &BrickNodes<'_>) {
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.slots.iter_mut().for_each(|x| x.stamp = 0);
+            self.stamp = 1;
+        }
+        let n = b.n;
+        self.origin = b.origin;
+        self.n = n;
+        self.slots.resize(n * n * n * 3, Crossing::default());
+        let grid = b.grid;
+        let (origin, spacing) = (grid.origin.as_dvec3(), grid.spacing.as_dvec3());
+        self.searches.clear();
+        let stride = [1, n, n * n];
+        let mut lo = DVec3::splat(f64::INFINITY);
+        let mut hi = DVec3::splat(f64::NEG_INFINITY);
+        for z in 0..n {
+            for y in 0..n {
+                for x in 0..n {
+                    let i = x + n * (y + n * z);
+                    let l = [x, y, z];
+                    let va = b.nodes[i];
+                    for axis in 0..3 {
+                        if l[axis] + 1 >= n {
+                            continue;
+                        }
+                        let vb = b.nodes[i + stride[axis]];
+                        if (va < 0.0) == (vb < 0.0) {
+                            continue;
+                        }
+                        let g = [0, 1, 2].map(|a| (b.origin[a] + l[a]) as f64);
+                        let node = origin + DVec3::from(g) * spacing;
+                        let mut far = node;
+                        far[axis] += spacing[axis];
+                        lo = lo.min(node);
+                        hi = hi.max(far);
+                        self.searches.push(Search {
+                            slot: i * 3 + axis,
+                            node,
+                            axis,
+                            lo: 0.0,
+                            hi: 1.0,
+                            flo: va as f64,
+                            fhi: vb as f64,
+                            side: 0,
+                            best: super::dense::param(va, vb) as f64,
+                            fbest: f64::INFINITY,
+                            linear: super::dense::param(va, vb),
+                            done: false,
+                        });
+                    }
+                }
+            }
+        }
+        if self.searches.is_empty() {
+            return;
+        }
+        let region = Aabb::new(lo.as_vec3(), hi.as_vec3());
+        let at = |s: &Search, t: f64| {
+            let mut p = s.node;
+            p[s.axis] += t * spacing[s.axis];
+            p.as_vec3()
+        };
+        for step in 0..REFINE_STEPS {
+            self.points.clear();
+            for s in &mut self.searches {
+                if s.done {
+                    continue;
+                }
+                let t = (s.lo * s.fhi - s.hi * s.flo) / (s.fhi - s.flo);
+                if !t.is_finite() || s.hi - s.lo < 1e-7 {
+                    s.done = true;
+                    continue;
+                }
+                self.points.push(at(s, t));
+            }
+            if self.points.is_empty() {
+                break;
+            }
+            self.values.resize(self.points.len(), 0.0);
+            if !b.src.values_in(&region, &self.points, &mut self.values) {
+                debug_assert_eq!(step, 0);
+                return;
+            }
+            let pending = self.searches.iter_mut().filter(|s| !s.done);
+            for (s, &v) in pending.zip(&self.values) {
+                let t = (s.lo * s.fhi - s.hi * s.flo) / (s.fhi - s.flo);
+                let ft = v as f64;
+                if !ft.is_finite() {
+                    (s.best, s.fbest, s.done) = (s.linear as f64, 0.0, true);
+                    continue;
+                }
+                if ft.abs() < s.fbest {
+                    (s.best, s.fbest) = (t, ft.abs());
+                }
+                if ft == 0.0 {
+                    s.done = true;
+                    continue;
+                }
+                if (ft < 0.0) == (s.flo < 0.0) {
+                    s.lo = t;
+                    s.flo = ft;
+                    if s.side == -1 {
+                        s.fhi *= 0.5;
+                    }
+                    s.side = -1;
+                } else {
+                    s.hi = t;
+                    s.fhi = ft;
+                    if s.side == 1 {
+                        s.flo *= 0.5;
+                    }
+                    s.side = 1;
+                }
+            }
+        }
+        // The gradients at the roots, in one call.
+        self.points.clear();
+        let tie = super::cell::TIE_OFFSET;
+        for s in &mut self.searches {
+            let t = if s.fbest.is_finite() {
+                (s.best as f32).clamp(tie, 1.0 - tie)
+            } else {
+                s.linear
+            };
+            s.best = t as f64;
+            self.points.push(at(s, t as f64));
+        }
+        let m = self.points.len();
+        self.values.resize(m, 0.0);
+        self.gradients.resize(m, Vec3::ZERO);
+        let has =
+            b.src
+                .values_gradients(&region, &self.points, &mut self.values, &mut self.gradients);
+        for (k, s) in self.searches.iter().enumerate() {
+            let normal = if has {
+                // d f / d(cell units) = d f / d(world) * spacing.
+                let g = self.gradients[k].as_dvec3() * spacing;
+                let len = g.length();
+                if len.is_finite() && len > 0.0 {
+                    g / len
+                } else {
+                    DVec3::NAN
+                }
+            } else {
+                DVec3::NAN
+            };
+            self.slots[s.slot] = Crossing {
+                stamp: self.stamp,
+                t: s.best as f32,
+                normal: normal.to_array(),
+                has_normal: has,
+            };
+        }
     }
 }
 

@@ -216,8 +216,8 @@ pub struct ExtractOptions {
     /// How fields are sampled (the mesh is the same either way, up to vertex order).
     pub field_sampling: FieldSampling,
     /// Look for the blobs a lattice misses because none of its nodes is inside them, from
-    /// the field's seeds, and mesh them on a finer lattice (`blobs.rs`; Marching Cubes and
-    /// continuation). Default true; a field without seeds has none to find.
+    /// the field's seeds, and mesh them on a finer lattice (`blobs.rs`; every method but the
+    /// dual ones). Default true; a field without seeds has none to find.
     pub find_blobs: bool,
     /// Steps of a bracketed root finder (Illinois) that move each vertex on a grid edge to
     /// the field's own root on that edge (`refine.rs`; Marching Cubes and continuation on
@@ -434,14 +434,43 @@ pub fn extract_into(
         stats.refined = refine::refine(src, opts.refine_steps, gradient, mesh);
         stats.normals_seconds += t.elapsed().as_secs_f64();
     }
-    if let Some(cells) = cells.filter(|_| opts.find_blobs) {
+    if opts.find_blobs {
         let t = std::time::Instant::now();
         // A few hundred evaluations a blob, within a tenth of the lattice's.
         let budget = (stats.evaluated.max(stats.surface_cells * 8) / 2560).max(64);
-        stats.blobs = blobs::recover(src, &rule::Marching(cells), opts, budget, mesh)?;
-        stats.sample_seconds += t.elapsed().as_secs_f64();
+        if let Some(found) = recover_blobs(src, opts, budget, mesh)? {
+            stats.blobs = found;
+            stats.sample_seconds += t.elapsed().as_secs_f64();
+        }
     }
     Ok(stats)
+}
+
+/// Meshes the blobs between the lattice's nodes (see `blobs.rs`) for the methods that claim
+/// every body the lattice can resolve, each blob with the method's own cells: the octree's
+/// finest leaves are Freudenthal's six tetrahedra, regularised tetrahedra's blobs stay the
+/// five tetrahedra they start from. `None` for the dual methods, whose rules read past a
+/// cell and so cannot run on a blob's masked lattice.
+fn recover_blobs(
+    src: &dyn BrickSource,
+    opts: &ExtractOptions,
+    budget: u64,
+    mesh: &mut Mesh,
+) -> Result<Option<BlobStats>, ExtractError> {
+    let found = match opts.method {
+        Method::Mc33 | Method::Continuation => {
+            blobs::recover(src, &rule::Marching(CellRule::Mc33), opts, budget, mesh)
+        }
+        Method::Classic => {
+            blobs::recover(src, &rule::Marching(CellRule::Classic), opts, budget, mesh)
+        }
+        Method::Mt6 | Method::Octree => {
+            blobs::recover(src, &tetra::Tetra::six(), opts, budget, mesh)
+        }
+        Method::Mt5 | Method::Rmt => blobs::recover(src, &tetra::Tetra::five(), opts, budget, mesh),
+        Method::SurfaceNets | Method::Dc => return Ok(None),
+    };
+    found.map(Some)
 }
 
 /// Runs `opts.method`'s rule on the brick driver over the bricks `candidates` of `src`.

@@ -113,6 +113,27 @@ pub(crate) trait Rule: Sync {
     /// The nodes, as offsets from the anchor, between which vertices of `kind` lie (`None`:
     /// anywhere in a cell).
     fn segment(kind: usize) -> Option<[[u8; 3]; 2]>;
+
+    /// Called by the brick driver before the cells of a brick that has crossed cells: a rule
+    /// that works out per brick what its cells share (dual contouring's crossings, refined
+    /// in bulk) does it here. Other drivers do not call it, so a rule must not depend on it.
+    fn brick(&self, b: &BrickNodes<'_>, s: &mut Self::Scratch) {
+        let _ = (b, s);
+    }
+}
+
+/// A brick's filled nodes, as the brick driver hands them to [`Rule::brick`].
+pub(crate) struct BrickNodes<'a> {
+    /// The source.
+    pub src: &'a dyn BrickSource,
+    /// The grid.
+    pub grid: &'a Grid3,
+    /// The grid index of the first node.
+    pub origin: [usize; 3],
+    /// `n³` node values, x fastest (nodes past the grid's end hold those of its last plane).
+    pub nodes: &'a [f32],
+    /// Nodes per axis.
+    pub n: usize,
 }
 
 /// The segment of axis edge `axis` from its anchor.

@@ -585,6 +585,27 @@ impl MetaGroupField {
         }
     }
 
+    /// Subtracts one element's contribution and its gradient at every point, from one
+    /// distance each (the arithmetic of [`Prepared::contribution_gradient`]).
+    fn accumulate_gradient(
+        &self,
+        e: &Prepared,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) {
+        for ((v, g), &p) in values.iter_mut().zip(gradients.iter_mut()).zip(points) {
+            let d = e.local_d(p);
+            let (k, dk) = self.kernel.eval(d.length_squared() * e.inv_r2);
+            let mut du = d * (2.0 * e.inv_r2);
+            if e.kind == MetaKind::Ellipsoid {
+                du *= e.inv_size;
+            }
+            *v -= e.s * k;
+            *g -= e.rot * (du * (e.s * dk));
+        }
+    }
+
     /// Subtracts one element's contribution at every point. The kernel and element type are
     /// matched once per element, so the inner loops are monomorphic.
     fn accumulate(&self, e: &Prepared, points: &[Vec3], out: &mut [f32]) {
@@ -686,6 +707,30 @@ impl Field for MetaGroupField {
                 let list = (0..self.prep.len()).filter(|&i| self.prep[i].support.overlaps(region));
                 self.eval_list_lattice(list, lattice, out);
             }
+        }
+    }
+
+    fn values_gradients_in(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) {
+        let mut run = |list: &mut dyn Iterator<Item = &Prepared>| {
+            values.fill(self.threshold);
+            gradients.fill(Vec3::ZERO);
+            for e in list {
+                self.accumulate_gradient(e, points, values, gradients);
+            }
+        };
+        match self.grid() {
+            Some(grid) => GATHER.with(|s| {
+                let mut s = s.borrow_mut();
+                grid.gather(region, &self.prep, &mut s);
+                run(&mut s.iter().map(|&i| &self.prep[i as usize]));
+            }),
+            None => run(&mut self.prep.iter().filter(|e| e.support.overlaps(region))),
         }
     }
 
@@ -796,25 +841,75 @@ fn lowest_between(f: &MetaGroupField, a: Vec3, b: Vec3) -> (Vec3, f32) {
 mod tests {
     use super::*;
 
+    const KERNELS: [Kernel; 5] = [
+        Kernel::Blender,
+        Kernel::Wyvill,
+        Kernel::Blinn { blobbiness: 3.0 },
+        Kernel::Osaka,
+        Kernel::InverseSquare { cutoff: 2.0 },
+    ];
+    const KINDS: [MetaKind; 5] = [
+        MetaKind::Ball,
+        MetaKind::Capsule,
+        MetaKind::Plane,
+        MetaKind::Ellipsoid,
+        MetaKind::Cube,
+    ];
+
+    /// Values and gradients in bulk are those at single points, up to the order of the sums:
+    /// every kernel and element type, with the culling grid and without.
+    #[test]
+    fn bulk_values_and_gradients_equal_point_ones() {
+        let (kernels, kinds) = (KERNELS, KINDS);
+        let points: Vec<Vec3> = (0..300)
+            .map(|i| {
+                let f = i as f32;
+                Vec3::new((f * 0.37).sin(), (f * 0.71).cos(), (f * 1.13).sin()) * 1.2
+            })
+            .collect();
+        let region = Aabb::new(Vec3::splat(-1.2), Vec3::splat(1.2));
+        for kernel in kernels {
+            for count in [6usize, 40] {
+                let mut g = MetaGroup::new(kernel, 0.5);
+                for n in 0..count {
+                    let f = n as f32;
+                    let mut e = MetaElement::new(
+                        kinds[n % kinds.len()],
+                        Vec3::new((f * 0.7).sin(), (f * 1.3).cos(), (f * 0.4).sin()) * 0.8,
+                    );
+                    e.radius = 0.5 + 0.1 * (n % 4) as f32;
+                    e.rotation = Quat::from_rotation_z(0.3 * f);
+                    e.negative = n % 5 == 4;
+                    g.push(e);
+                }
+                let field = g.build();
+                let mut values = vec![0.0; points.len()];
+                let mut gradients = vec![Vec3::ZERO; points.len()];
+                field.values_gradients_in(&region, &points, &mut values, &mut gradients);
+                let mut moving = 0;
+                for (k, &p) in points.iter().enumerate() {
+                    let what = format!("{kernel:?}, {count} elements, at {p}");
+                    let (v, g) = (field.value(p), field.gradient(p));
+                    assert!((values[k] - v).abs() <= 1e-5 * (1.0 + v.abs()), "{what}");
+                    let tol = 1e-4 * (1.0 + g.length());
+                    assert!(
+                        (gradients[k] - g).length() <= tol,
+                        "{what}: {} vs {g}",
+                        gradients[k]
+                    );
+                    moving += (g.length() > 1e-3) as usize;
+                }
+                assert!(moving > 100, "{kernel:?}: the gradient is mostly zero");
+            }
+        }
+    }
+
     /// Values on a lattice are the values at its points, exactly: for every kernel, balls
     /// alone (evaluated row by row) and mixed with every other kind of element, positive and
     /// negative, with the culling grid (16 elements or more) and without.
     #[test]
     fn lattice_values_equal_point_values() {
-        let kernels = [
-            Kernel::Blender,
-            Kernel::Wyvill,
-            Kernel::Blinn { blobbiness: 3.0 },
-            Kernel::Osaka,
-            Kernel::InverseSquare { cutoff: 2.0 },
-        ];
-        let kinds = [
-            MetaKind::Ball,
-            MetaKind::Capsule,
-            MetaKind::Plane,
-            MetaKind::Ellipsoid,
-            MetaKind::Cube,
-        ];
+        let (kernels, kinds) = (KERNELS, KINDS);
         let xs: Vec<f32> = (0..9).map(|i| -1.3 + 0.31 * i as f32).collect();
         let ys: Vec<f32> = (0..7).map(|i| -0.9 + 0.27 * i as f32).collect();
         let zs: Vec<f32> = (0..5).map(|i| -0.7 + 0.33 * i as f32).collect();

@@ -84,6 +84,24 @@ pub trait Field: Send + Sync {
         lattice.with_points(|points| self.values_in(region, points, out));
     }
 
+    /// Values and gradients at many points that all lie inside `region`:
+    /// `values.len() == gradients.len() == points.len()`. The numbers of
+    /// [`Field::values_in`] and [`Field::gradient`], up to the order of the sums; metaball
+    /// groups gather the elements that reach `region` once and take each element's distance
+    /// once for both (dual contouring's crossings and their normals, brick by brick).
+    fn values_gradients_in(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) {
+        self.values_in(region, points, values);
+        for (g, &p) in gradients.iter_mut().zip(points) {
+            *g = self.gradient(p);
+        }
+    }
+
     /// Appends points near which the inside may lie: where a polygoniser that walks from
     /// seeds starts (continuation), and where one that samples a lattice looks for blobs
     /// that fall between its nodes. A metaball group gives its elements' centres, and for
@@ -171,6 +189,15 @@ macro_rules! forward_field {
             }
             fn seeds(&self, out: &mut Vec<Vec3>) {
                 (**self).seeds(out)
+            }
+            fn values_gradients_in(
+                &self,
+                region: &Aabb,
+                points: &[Vec3],
+                values: &mut [f32],
+                gradients: &mut [Vec3],
+            ) {
+                (**self).values_gradients_in(region, points, values, gradients)
             }
         }
     };

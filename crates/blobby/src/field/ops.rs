@@ -178,6 +178,18 @@ impl Csg {
         c
     }
 
+    /// `region` grown to hold `points` where the union's index will pick children by it:
+    /// points outside the region they come with are not covered by its children.
+    fn covering(&self, region: &Aabb, points: &[Vec3]) -> Aabb {
+        if self.index.is_some() && region.is_finite() {
+            points
+                .iter()
+                .fold(*region, |b, &p| b.union(&Aabb::new(p, p)))
+        } else {
+            *region
+        }
+    }
+
     /// Calls `f` with the children that decide the field over `region` (all of them, or
     /// those the union's index keeps there).
     fn with_children<R>(
@@ -265,14 +277,7 @@ impl Field for Csg {
         self.values_in(&Aabb::INFINITE, points, out);
     }
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) {
-        // Points outside the region they come with are not covered by its children.
-        let region = if self.index.is_some() && region.is_finite() {
-            points
-                .iter()
-                .fold(*region, |b, &p| b.union(&Aabb::new(p, p)))
-        } else {
-            *region
-        };
+        let region = self.covering(region, points);
         self.with_children(&region, |cs| {
             let Some(first) = cs.next() else {
                 out.fill(f32::INFINITY);
@@ -286,6 +291,34 @@ impl Field for Csg {
                         *o = self.op.value(*o, t);
                     }
                 }
+            });
+        })
+    }
+    fn values_gradients_in(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) {
+        let region = self.covering(region, points);
+        self.with_children(&region, |cs| {
+            let Some(first) = cs.next() else {
+                values.fill(f32::INFINITY);
+                gradients.fill(Vec3::ZERO);
+                return;
+            };
+            first.values_gradients_in(&region, points, values, gradients);
+            with_f32(points.len(), |tv| {
+                with_vec3(points.len(), |tg| {
+                    for c in cs {
+                        c.values_gradients_in(&region, points, tv, tg);
+                        for k in 0..points.len() {
+                            (values[k], gradients[k]) =
+                                self.op.combine(values[k], tv[k], gradients[k], tg[k]);
+                        }
+                    }
+                })
             });
         })
     }
@@ -384,6 +417,30 @@ impl Field for Transformed {
         });
         for o in out.iter_mut() {
             *o *= self.factor;
+        }
+    }
+    fn values_gradients_in(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) {
+        let local_region = if region.is_finite() {
+            self.local_box(region)
+        } else {
+            Aabb::INFINITE
+        };
+        with_vec3(points.len(), |local| {
+            for (l, &p) in local.iter_mut().zip(points) {
+                *l = self.to_local(p);
+            }
+            self.child
+                .values_gradients_in(&local_region, local, values, gradients);
+        });
+        for (v, g) in values.iter_mut().zip(gradients.iter_mut()) {
+            *v *= self.factor;
+            *g = self.rot * (*g * self.inv_scale) * self.factor;
         }
     }
 }

@@ -574,6 +574,16 @@ impl Field for WithBounds {
     fn seeds(&self, out: &mut Vec<Vec3>) {
         self.inner.seeds(out)
     }
+    fn values_gradients_in(
+        &self,
+        region: &Aabb,
+        points: &[Vec3],
+        values: &mut [f32],
+        gradients: &mut [Vec3],
+    ) {
+        self.inner
+            .values_gradients_in(region, points, values, gradients)
+    }
 }
 
 /// The field of an empty scene: outside everywhere.
