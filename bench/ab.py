@@ -6,7 +6,7 @@ drifts, the pairs' ratios resolve differences of a few percent that unpaired med
 
     python3 bench/ab.py OLD_BLOBBY NEW_BLOBBY [--volumes blobs256,gyroid256] [--threads 1,2]
         (a volume may also be a scene, SCENE.toml or SCENE.toml@RESOLUTION: meshed brick by brick)
-        [--rounds 12] [--method mc33] [--env-b NAME=VALUE]
+        [--rounds 12] [--method mc33] [--env-b NAME=VALUE] [--normals none] [--sampling bricks]
     python3 bench/ab.py OLD_EXTRACT_LOOP NEW_EXTRACT_LOOP --library [--reps 10] [--reuse] ...
 
 The volumes are those `bench/compare.py` writes (run it once first), under
@@ -14,6 +14,7 @@ The volumes are those `bench/compare.py` writes (run it once first), under
 and B are builds of `examples/extract_loop` (`target/release/examples/extract_loop`, copied
 aside), each run repeating the extraction `--reps` times in one process (with `--reuse`, into
 the mesh of the run before), and the median of the repeats after the first is compared.
+Normals are off unless `--normals` names a mode (the extract stage then includes them).
 """
 import argparse
 import json
@@ -28,13 +29,13 @@ VOLUMES = {"blobs256": ("blobs256.npy", 0.5), "blobs512": ("blobs512.npy", 0.5),
            "gyroid256": ("gyroid256.npy", 0.0), "ct": ("ct512x512x600.npy", 300.0)}
 
 
-def run(exe, volume, threads, method, env, library=None):
+def run(exe, volume, threads, method, env, library=None, normals="none", sampling="bricks"):
     if volume.partition("@")[0].endswith(".toml"):
         # A scene, brick by brick (the sparse field path): SCENE.toml or SCENE.toml@RESOLUTION.
         scene, _, res = volume.partition("@")
         out = os.path.join(DATA, "ab-out.ply")
-        p = subprocess.run([exe, "mesh", scene, "--sampling", "bricks", "--method", method,
-                            "--normals", "none", "--threads", str(threads), "--timings",
+        p = subprocess.run([exe, "mesh", scene, "--sampling", sampling, "--method", method,
+                            "--normals", normals, "--threads", str(threads), "--timings",
                             "--quiet", "-o", out] + (["--resolution", res] if res else []),
                            capture_output=True, text=True, env=env, check=True)
         return json.loads([l for l in p.stderr.splitlines() if l.startswith("{")][-1])["extract"]
@@ -47,7 +48,7 @@ def run(exe, volume, threads, method, env, library=None):
         return json.loads(p.stdout.strip().splitlines()[-1])["rest_median"]
     out = os.path.join(DATA, "ab-out.ply")
     p = subprocess.run([exe, "mesh", "--volume", os.path.join(DATA, name), "--iso", str(iso),
-                        "--method", method, "--normals", "none", "--threads", str(threads),
+                        "--method", method, "--normals", normals, "--threads", str(threads),
                         "--timings", "--quiet", "-o", out],
                        capture_output=True, text=True, env=env, check=True)
     return json.loads([l for l in p.stderr.splitlines() if l.startswith("{")][-1])["extract"]
@@ -67,6 +68,10 @@ def main():
                     help="A and B are extract_loop builds: repeated extractions in one process")
     ap.add_argument("--reps", type=int, default=10, help="with --library: extractions a run")
     ap.add_argument("--reuse", action="store_true", help="with --library: into the same mesh")
+    ap.add_argument("--normals", default="none",
+                    help="normals of the timed meshes (none, the default; gradient, grid, faces)")
+    ap.add_argument("--sampling", default="bricks",
+                    help="how scenes are sampled (bricks, the default; auto, dense)")
     a = ap.parse_args()
     library = (max(a.reps, 2), a.reuse) if a.library else None
     env_a = dict(os.environ)
@@ -82,7 +87,7 @@ def main():
             got = {}
             for key, exe, env in order:
                 time.sleep(0.15)
-                got[key] = run(exe, v, t, a.method, env, library)
+                got[key] = run(exe, v, t, a.method, env, library, a.normals, a.sampling)
             pairs[(v, t)].append((got["a"], got["b"]))
     for (v, t), ps in sorted(pairs.items()):
         r = sorted(b / x for x, b in ps)

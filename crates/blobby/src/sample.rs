@@ -129,6 +129,14 @@ pub trait BrickSource: Sync {
         None
     }
 
+    /// Gradients at world points (anywhere), where the source knows them analytically: the
+    /// numbers of [`BrickSource::gradient`] (see [`Field::gradients`]); `false`, and nothing
+    /// written, where it does not.
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) -> bool {
+        let _ = (points, out);
+        false
+    }
+
     /// Values and gradients at world points that all lie inside `region`, where the source
     /// knows them between the nodes (see [`Field::values_gradients_in`]); `false`, and
     /// nothing written, where it does not.
@@ -300,6 +308,11 @@ impl<F: Field + ?Sized> BrickSource for FieldSource<'_, F> {
 
     fn values_in(&self, region: &Aabb, points: &[Vec3], out: &mut [f32]) -> bool {
         self.field.values_in(region, points, out);
+        true
+    }
+
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) -> bool {
+        self.field.gradients(points, out);
         true
     }
 }

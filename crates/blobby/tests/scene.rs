@@ -49,8 +49,9 @@ fn examples_parse_and_build() {
     }
 }
 
-/// Every example's field (metaball groups, SDF primitives, CSG, transforms) gives in bulk,
-/// over a region, the values and gradients it gives at single points (to rounding).
+/// Every example's field (metaball groups, SDF primitives, CSG, transforms) gives in bulk
+/// the gradients it gives at single points (exactly), and over a region the values and
+/// gradients (to rounding).
 #[test]
 fn bulk_values_and_gradients_match_single_points_on_every_example() {
     for name in EXAMPLES {
@@ -67,6 +68,18 @@ fn bulk_values_and_gradients_match_single_points_on_every_example() {
                 b.min + (b.max - b.min) * t
             })
             .collect();
+        // Gradients alone in bulk: bit for bit those at single points (mesh normals keep
+        // their bytes).
+        let mut exact = vec![Vec3::ZERO; points.len()];
+        field.gradients(&points, &mut exact);
+        for (g, &p) in exact.iter().zip(&points) {
+            let one = field.gradient(p);
+            assert_eq!(
+                g.to_array().map(f32::to_bits),
+                one.to_array().map(f32::to_bits),
+                "{name} at {p}"
+            );
+        }
         let mut values = vec![0.0; points.len()];
         let mut gradients = vec![Vec3::ZERO; points.len()];
         field.values_gradients_in(&b, &points, &mut values, &mut gradients);

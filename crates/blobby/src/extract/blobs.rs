@@ -99,6 +99,10 @@ impl BrickSource for Masked<'_> {
     fn gradient(&self, p: Vec3) -> Option<Vec3> {
         self.src.gradient(p)
     }
+
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) -> bool {
+        self.src.gradients(points, out)
+    }
 }
 
 /// Finds the blobs `src`'s lattice misses and appends their meshes (by `rule`'s cells) to

@@ -598,8 +598,15 @@ fn merge<R: Rule>(
             let per: Vec<Vec<[f32; 3]>> = bricks
                 .par_iter()
                 .map(|b| {
-                    (0..b.keys.len())
-                        .filter(|&i| b.owner[i] == 0)
+                    let owned = (0..b.keys.len()).filter(|&i| b.owner[i] == 0);
+                    if mode == NormalMode::Gradient {
+                        let points: Vec<Vec3> = owned.clone().map(|i| b.positions[i]).collect();
+                        let mut out = vec![[0.0; 3]; points.len()];
+                        if gradient_normals(src, &points, &mut out) {
+                            return out;
+                        }
+                    }
+                    owned
                         .map(|i| {
                             vertex_normal::<R>(src, grid, b.keys[i], b.ts[i], b.positions[i], mode)
                                 .to_array()
@@ -618,6 +625,27 @@ fn merge<R: Rule>(
         }
     }
     Ok((merge_s, t_normals.elapsed().as_secs_f64()))
+}
+
+/// Vertices per task when normals are taken from gradients in bulk.
+pub(super) const NORMALS_CHUNK: usize = 4096;
+
+/// The source's unit gradients at `points` (zero where the gradient vanishes), in one bulk
+/// call ([`BrickSource::gradients`]: the numbers of one call per point); `false`, and
+/// nothing written, where the source has no gradient.
+pub(super) fn gradient_normals(
+    src: &dyn BrickSource,
+    points: &[Vec3],
+    out: &mut [[f32; 3]],
+) -> bool {
+    let mut g = vec![Vec3::ZERO; points.len()];
+    if !src.gradients(points, &mut g) {
+        return false;
+    }
+    for (o, g) in out.iter_mut().zip(&g) {
+        *o = g.normalize_or_zero().to_array();
+    }
+    true
 }
 
 /// Replaces zero normals (added vertices, vanishing gradients) by area-weighted face normals.
@@ -850,18 +878,23 @@ pub(super) fn normals_at_positions(src: &dyn BrickSource, mode: NormalMode, mesh
         NormalMode::None => mesh.normals.clear(),
         NormalMode::Faces => crate::mesh::face_normals_into(mesh),
         mode => {
-            let mut normals: Vec<[f32; 3]> = mesh
-                .positions
-                .par_iter()
-                .map(|&p| {
-                    let p = Vec3::from(p);
-                    let g = match (mode, src.gradient(p)) {
-                        (NormalMode::Gradient, Some(g)) => g,
-                        _ => grid_gradient(src, &grid, p),
-                    };
-                    g.normalize_or_zero().to_array()
-                })
-                .collect();
+            let mut normals = vec![[0.0f32; 3]; mesh.positions.len()];
+            normals
+                .par_chunks_mut(NORMALS_CHUNK)
+                .zip(mesh.positions.par_chunks(NORMALS_CHUNK))
+                .for_each(|(out, positions)| {
+                    let points: Vec<Vec3> = positions.iter().map(|&p| Vec3::from(p)).collect();
+                    if mode == NormalMode::Gradient && gradient_normals(src, &points, out) {
+                        return;
+                    }
+                    for (o, &p) in out.iter_mut().zip(&points) {
+                        let g = match (mode, src.gradient(p)) {
+                            (NormalMode::Gradient, Some(g)) => g,
+                            _ => grid_gradient(src, &grid, p),
+                        };
+                        *o = g.normalize_or_zero().to_array();
+                    }
+                });
             fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
             mesh.normals = normals;
         }

@@ -23,7 +23,7 @@
 //! scan) has every block read, found surface or not, so nothing is missed there. Growth is
 //! one thread.
 
-use super::bricks::{fill_zero_normals, on_outer_face, vertex_normal, world};
+use super::bricks::{fill_zero_normals, gradient_normals, on_outer_face, vertex_normal, world};
 use super::rule::{Cell, Emit, Rule};
 use super::{ExtractError, ExtractOptions, ExtractStats, NormalMode};
 use crate::grid::{CORNERS, Grid3, human_bytes};
@@ -455,20 +455,30 @@ impl<'a> Front<'a> {
                 use rayon::prelude::*;
                 let grid = self.grid;
                 let src = self.src;
-                let mut normals: Vec<[f32; 3]> = (0..out.positions.len())
-                    .into_par_iter()
-                    .map(|i| {
-                        vertex_normal::<R>(
-                            src,
-                            &grid,
-                            out.keys[i],
-                            out.ts[i],
-                            out.positions[i],
-                            mode,
-                        )
-                        .to_array()
-                    })
-                    .collect();
+                let chunk = super::bricks::NORMALS_CHUNK;
+                let mut normals = vec![[0.0f32; 3]; out.positions.len()];
+                normals
+                    .par_chunks_mut(chunk)
+                    .enumerate()
+                    .for_each(|(c, normals)| {
+                        let from = c * chunk;
+                        let points = &out.positions[from..from + normals.len()];
+                        if mode == NormalMode::Gradient && gradient_normals(src, points, normals) {
+                            return;
+                        }
+                        for (k, n) in normals.iter_mut().enumerate() {
+                            let i = from + k;
+                            *n = vertex_normal::<R>(
+                                src,
+                                &grid,
+                                out.keys[i],
+                                out.ts[i],
+                                out.positions[i],
+                                mode,
+                            )
+                            .to_array();
+                        }
+                    });
                 fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
                 mesh.normals = normals;
             }

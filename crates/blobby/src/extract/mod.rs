@@ -598,12 +598,22 @@ fn extract_sampled(
         let t = std::time::Instant::now();
         let mut normals = std::mem::take(&mut mesh.normals);
         normals.clear();
-        normals.par_extend(mesh.positions.par_iter().map(|&p| {
-            src.gradient(Vec3::from(p))
-                .unwrap_or(Vec3::ZERO)
-                .normalize_or_zero()
-                .to_array()
-        }));
+        normals.resize(mesh.positions.len(), [0.0; 3]);
+        normals
+            .par_chunks_mut(bricks::NORMALS_CHUNK)
+            .zip(mesh.positions.par_chunks(bricks::NORMALS_CHUNK))
+            .for_each(|(out, positions)| {
+                let points: Vec<Vec3> = positions.iter().map(|&p| Vec3::from(p)).collect();
+                if !bricks::gradient_normals(src, &points, out) {
+                    for (o, &p) in out.iter_mut().zip(&points) {
+                        *o = src
+                            .gradient(p)
+                            .unwrap_or(Vec3::ZERO)
+                            .normalize_or_zero()
+                            .to_array();
+                    }
+                }
+            });
         fill_zero_normals(&mesh.positions, &mesh.triangles, &mut normals);
         mesh.normals = normals;
         stats.normals_seconds += t.elapsed().as_secs_f64();

@@ -399,9 +399,14 @@ impl CullGrid {
 
     fn point(&self, p: Vec3) -> &[u32] {
         match self.cell_of(p) {
-            Some(c) => &self.items[self.starts[c] as usize..self.starts[c + 1] as usize],
+            Some(c) => self.items_of(c),
             None => &[],
         }
+    }
+
+    /// The elements whose support overlaps cell `c`, in ascending order.
+    fn items_of(&self, c: usize) -> &[u32] {
+        &self.items[self.starts[c] as usize..self.starts[c + 1] as usize]
     }
 
     fn gather(&self, b: &Aabb, prep: &[Prepared], out: &mut Vec<u32>) {
@@ -585,6 +590,44 @@ impl MetaGroupField {
         }
     }
 
+    /// Subtracts one element's gradient at every point, in the arithmetic of
+    /// [`Prepared::contribution_gradient`] with the kernel matched once. A point past the
+    /// element's support is skipped: there the gradient is a zero vector, and subtracting it
+    /// leaves a sum that starts at +0 unchanged, so the numbers are those of one point at a
+    /// time.
+    fn subtract_gradients(&self, e: &Prepared, points: &[Vec3], gradients: &mut [Vec3]) {
+        #[inline(always)]
+        fn run<K: Fn(f32) -> (f32, f32)>(
+            e: &Prepared,
+            support2: f32,
+            k: K,
+            points: &[Vec3],
+            gradients: &mut [Vec3],
+        ) {
+            for (g, &p) in gradients.iter_mut().zip(points) {
+                let d = e.local_d(p);
+                let u = d.length_squared() * e.inv_r2;
+                if u >= support2 {
+                    continue;
+                }
+                let (_, dk) = k(u);
+                let mut du = d * (2.0 * e.inv_r2);
+                if e.kind == MetaKind::Ellipsoid {
+                    du *= e.inv_size;
+                }
+                *g -= e.rot * (du * (e.s * dk));
+            }
+        }
+        let support = self.kernel.support();
+        let support2 = support * support;
+        match self.kernel {
+            Kernel::Blender => run(e, support2, |u| Kernel::Blender.eval(u), points, gradients),
+            Kernel::Wyvill => run(e, support2, |u| Kernel::Wyvill.eval(u), points, gradients),
+            Kernel::Osaka => run(e, support2, |u| Kernel::Osaka.eval(u), points, gradients),
+            k => run(e, support2, |u| k.eval(u), points, gradients),
+        }
+    }
+
     /// Subtracts one element's contribution and its gradient at every point, from one
     /// distance each (the arithmetic of [`Prepared::contribution_gradient`]).
     fn accumulate_gradient(
@@ -706,6 +749,48 @@ impl Field for MetaGroupField {
             None => {
                 let list = (0..self.prep.len()).filter(|&i| self.prep[i].support.overlaps(region));
                 self.eval_list_lattice(list, lattice, out);
+            }
+        }
+    }
+
+    /// The points sorted by the cell of the culling grid; each cell's elements, in the order
+    /// [`Field::gradient`] takes them, once for all of the cell's points.
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
+        let Some(grid) = self.grid().filter(|_| points.len() < u32::MAX as usize) else {
+            // Every element at every point, in order.
+            out.fill(Vec3::ZERO);
+            for e in &self.prep {
+                self.subtract_gradients(e, points, out);
+            }
+            return;
+        };
+        const NO_CELL: u64 = u32::MAX as u64;
+        let mut order: Vec<u64> = points
+            .iter()
+            .enumerate()
+            .map(|(i, &p)| (grid.cell_of(p).map_or(NO_CELL, |c| c as u64) << 32) | i as u64)
+            .collect();
+        order.sort_unstable();
+        let index = |k: u64| (k & 0xffff_ffff) as usize;
+        let mut run_points = Vec::new();
+        let mut run_gradients = Vec::new();
+        for run in order.chunk_by(|a, b| a >> 32 == b >> 32) {
+            let cell = run[0] >> 32;
+            run_points.clear();
+            run_points.extend(run.iter().map(|&k| points[index(k)]));
+            run_gradients.clear();
+            run_gradients.resize(run.len(), Vec3::ZERO);
+            if cell != NO_CELL {
+                for &i in grid.items_of(cell as usize) {
+                    self.subtract_gradients(
+                        &self.prep[i as usize],
+                        &run_points,
+                        &mut run_gradients,
+                    );
+                }
+            }
+            for (&k, &g) in run.iter().zip(&run_gradients) {
+                out[index(k)] = g;
             }
         }
     }
@@ -856,8 +941,9 @@ mod tests {
         MetaKind::Cube,
     ];
 
-    /// Values and gradients in bulk are those at single points, up to the order of the sums:
-    /// every kernel and element type, with the culling grid and without.
+    /// Gradients in bulk are those at single points exactly; values and gradients together in
+    /// bulk, up to the order of the sums: every kernel and element type, with the culling grid
+    /// and without.
     #[test]
     fn bulk_values_and_gradients_equal_point_ones() {
         let (kernels, kinds) = (KERNELS, KINDS);
@@ -883,6 +969,16 @@ mod tests {
                     g.push(e);
                 }
                 let field = g.build();
+                let mut exact = vec![Vec3::ZERO; points.len()];
+                field.gradients(&points, &mut exact);
+                for (g, &p) in exact.iter().zip(&points) {
+                    let bits = |v: Vec3| v.to_array().map(f32::to_bits);
+                    assert_eq!(
+                        bits(*g),
+                        bits(field.gradient(p)),
+                        "{kernel:?} {count} at {p}"
+                    );
+                }
                 let mut values = vec![0.0; points.len()];
                 let mut gradients = vec![Vec3::ZERO; points.len()];
                 field.values_gradients_in(&region, &points, &mut values, &mut gradients);

@@ -84,6 +84,15 @@ pub trait Field: Send + Sync {
         lattice.with_points(|points| self.values_in(region, points, out));
     }
 
+    /// Gradients at many points, anywhere: the numbers of [`Field::gradient`], exactly.
+    /// Metaball groups sort the points by the cell of their culling grid and take each cell's
+    /// elements once for all of its points (the normals of a mesh's vertices).
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
+        for (g, &p) in out.iter_mut().zip(points) {
+            *g = self.gradient(p);
+        }
+    }
+
     /// Values and gradients at many points that all lie inside `region`:
     /// `values.len() == gradients.len() == points.len()`. The numbers of
     /// [`Field::values_in`] and [`Field::gradient`], up to the order of the sums; metaball
@@ -198,6 +207,9 @@ macro_rules! forward_field {
                 gradients: &mut [Vec3],
             ) {
                 (**self).values_gradients_in(region, points, values, gradients)
+            }
+            fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
+                (**self).gradients(points, out)
             }
         }
     };

@@ -294,6 +294,34 @@ impl Field for Csg {
             });
         })
     }
+    /// Each operand's gradients in bulk, combined as [`Field::gradient`] combines them (with
+    /// each operand's value at the point), so the numbers are the same; a union with an index
+    /// picks its operands point by point.
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
+        if self.index.is_some() {
+            for (g, &p) in out.iter_mut().zip(points) {
+                *g = self.gradient(p);
+            }
+            return;
+        }
+        let (first, rest) = self.children.split_first().expect("an operand");
+        first.gradients(points, out);
+        with_f32(points.len(), |values| {
+            for (v, &p) in values.iter_mut().zip(points) {
+                *v = first.value(p);
+            }
+            with_vec3(points.len(), |tg| {
+                for c in rest {
+                    c.gradients(points, tg);
+                    for k in 0..points.len() {
+                        (values[k], out[k]) =
+                            self.op
+                                .combine(values[k], c.value(points[k]), out[k], tg[k]);
+                    }
+                }
+            })
+        });
+    }
     fn values_gradients_in(
         &self,
         region: &Aabb,
@@ -440,6 +468,17 @@ impl Field for Transformed {
         });
         for (v, g) in values.iter_mut().zip(gradients.iter_mut()) {
             *v *= self.factor;
+            *g = self.rot * (*g * self.inv_scale) * self.factor;
+        }
+    }
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
+        with_vec3(points.len(), |local| {
+            for (l, &p) in local.iter_mut().zip(points) {
+                *l = self.to_local(p);
+            }
+            self.child.gradients(local, out);
+        });
+        for g in out.iter_mut() {
             *g = self.rot * (*g * self.inv_scale) * self.factor;
         }
     }

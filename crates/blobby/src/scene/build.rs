@@ -584,6 +584,9 @@ impl Field for WithBounds {
         self.inner
             .values_gradients_in(region, points, values, gradients)
     }
+    fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
+        self.inner.gradients(points, out)
+    }
 }
 
 /// The field of an empty scene: outside everywhere.
