@@ -1036,14 +1036,7 @@ fn compact(pos: &[[f32; 3]], tris: &[[u32; 3]], alive: &[bool], normals: bool) -
 /// about 250 bytes per vertex.
 pub fn decimate(mesh: &Mesh, target_triangles: usize) -> Mesh {
     let n = mesh.positions.len().min(u32::MAX as usize);
-    let tris: Vec<[u32; 3]> = mesh
-        .triangles
-        .iter()
-        .copied()
-        .filter(|t| {
-            t.iter().all(|&i| (i as usize) < n) && t[0] != t[1] && t[1] != t[2] && t[0] != t[2]
-        })
-        .collect();
+    let tris = valid_triangles(mesh, n);
     let normals = !mesh.normals.is_empty();
     let positions = &mesh.positions[..n];
     if tris.len() <= target_triangles {
@@ -1054,6 +1047,17 @@ pub fn decimate(mesh: &Mesh, target_triangles: usize) -> Mesh {
     d.into_mesh(normals)
 }
 
+/// The triangles of `mesh` whose three indices are distinct and below `n`.
+fn valid_triangles(mesh: &Mesh, n: usize) -> Vec<[u32; 3]> {
+    mesh.triangles
+        .iter()
+        .copied()
+        .filter(|t| {
+            t.iter().all(|&i| (i as usize) < n) && t[0] != t[1] && t[1] != t[2] && t[0] != t[2]
+        })
+        .collect()
+}
+
 /// Merges the vertices of `mesh` that share a cluster id (`ids[v]`) wherever that keeps the
 /// mesh's topology, orientation and non-degenerate triangles (the checks of [`decimate`]),
 /// each merged vertex at the mean of the vertices it stands for: the vertex clustering of
@@ -1061,14 +1065,7 @@ pub fn decimate(mesh: &Mesh, target_triangles: usize) -> Mesh {
 /// (normals by the faces if the input had normals).
 pub fn cluster_vertices(mesh: &Mesh, ids: &[u64]) -> Mesh {
     let n = mesh.positions.len().min(u32::MAX as usize).min(ids.len());
-    let tris: Vec<[u32; 3]> = mesh
-        .triangles
-        .iter()
-        .copied()
-        .filter(|t| {
-            t.iter().all(|&i| (i as usize) < n) && t[0] != t[1] && t[1] != t[2] && t[0] != t[2]
-        })
-        .collect();
+    let tris = valid_triangles(mesh, n);
     let normals = !mesh.normals.is_empty();
     if tris.is_empty() {
         return compact(&mesh.positions[..n], &tris, &[], normals);
