@@ -14,6 +14,7 @@ mod compare;
 mod info;
 mod mesh;
 mod output;
+mod render;
 mod signals;
 
 use anyhow::{Context, Result, anyhow};
@@ -57,6 +58,70 @@ pub enum Command {
     /// Mesh one scene or volume with every method and compare them: time, vertices,
     /// triangles, triangle quality, distance to a fine MC33 reference, validation.
     Compare(CompareArgs),
+    /// Render a scene to a PNG image by casting rays against its field (no mesh): shaded,
+    /// with shadows and antialiasing.
+    Render(RenderArgs),
+}
+
+/// `blobby render`.
+#[derive(clap::Args, Debug)]
+pub struct RenderArgs {
+    /// Scene file (TOML).
+    pub scene: PathBuf,
+    /// The image to write (.png).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Image size in pixels, WIDTHxHEIGHT.
+    #[arg(long, default_value = "800x600", value_parser = parse_size2)]
+    pub size: (u32, u32),
+    /// Samples per pixel along each axis (N x N in all; 1 to 16).
+    #[arg(long, default_value_t = 2)]
+    pub samples: u32,
+    /// The camera's position, X,Y,Z (default: framing the scene from the front, right and
+    /// above).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, requires = "target")]
+    pub eye: Option<[f32; 3]>,
+    /// The point the camera looks at, X,Y,Z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, requires = "eye")]
+    pub target: Option<[f32; 3]>,
+    /// The camera's up direction, X,Y,Z.
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, default_value = "0,0,1")]
+    pub up: [f32; 3],
+    /// The vertical field of view in degrees.
+    #[arg(long, default_value_t = 35.0)]
+    pub fov: f32,
+    /// No shadows.
+    #[arg(long)]
+    pub no_shadows: bool,
+}
+
+fn parse_size2(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| format!("'{s}' is not WIDTHxHEIGHT (800x600, say)"))?;
+    let side = |t: &str| {
+        t.trim().parse::<u32>().map_err(|_| {
+            format!("'{s}' is not WIDTHxHEIGHT: '{t}' is not a whole number of pixels")
+        })
+    };
+    Ok((side(w)?, side(h)?))
+}
+
+fn parse_vec3(s: &str) -> Result<[f32; 3], String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    if parts.len() != 3 {
+        return Err(format!("'{s}' is not X,Y,Z (three numbers and two commas)"));
+    }
+    let mut v = [0.0f32; 3];
+    for (o, t) in v.iter_mut().zip(&parts) {
+        *o = t
+            .trim()
+            .parse::<f32>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("'{s}' is not X,Y,Z: '{t}' is not a finite number"))?;
+    }
+    Ok(v)
 }
 
 /// `blobby compare`.
@@ -457,5 +522,6 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Mesh(a) => mesh::mesh_command(a, cli.quiet),
         Command::Info(a) => info::info_command(a),
         Command::Compare(a) => compare::compare_command(a),
+        Command::Render(a) => render::render_command(a, cli.quiet),
     })
 }

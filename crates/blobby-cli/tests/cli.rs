@@ -938,3 +938,41 @@ fn a_blob_between_the_nodes_is_meshed_and_said_and_refinement_moves_the_vertices
     assert_eq!(sizes[0].0, sizes[1].0);
     assert_ne!(sizes[0].1, sizes[1].1);
 }
+
+#[test]
+fn render_writes_a_png_and_refuses_bad_flags() {
+    let d = tmpdir("render");
+    let scene = examples().join("blobs.toml");
+    let s = scene.to_str().unwrap();
+    let out = d.join("blobs.png");
+    let o = out.to_str().unwrap();
+    let r = blobby(&["render", s, "-o", o, "--size", "64x48", "--samples", "1"]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    // Width and height in the header's IHDR chunk.
+    assert_eq!(&bytes[16..24], &[0, 0, 0, 64, 0, 0, 0, 48]);
+    let bad = |args: &[&str], needles: &[&str]| {
+        let target = d.join("bad.png");
+        let t = target.to_str().unwrap();
+        let mut a = vec!["render", s, "-o", t];
+        a.extend_from_slice(args);
+        let r = blobby(&a);
+        let msg = stderr(&r);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {msg}");
+        for n in needles {
+            assert!(msg.contains(n), "{args:?}: {msg:?} lacks {n:?}");
+        }
+        assert!(!target.exists(), "{args:?} left an output file");
+    };
+    bad(&["--size", "0x10"], &["0 x 10"]);
+    bad(&["--size", "100000x100000"], &["100000 x 100000"]);
+    bad(&["--size", "big"], &["WIDTHxHEIGHT"]);
+    bad(&["--samples", "0"], &["samples"]);
+    bad(
+        &["--eye", "0,0,0", "--target", "1,0,0"],
+        &["inside the surface"],
+    );
+    bad(&["--eye", "1,2", "--target", "0,0,0"], &["X,Y,Z"]);
+    expect_bad_input(&d, &["render", s], &[".png"]);
+}

@@ -34,6 +34,7 @@ pub mod io;
 pub mod limits;
 pub mod mesh;
 pub mod phantom;
+pub mod render;
 pub mod sample;
 pub mod scene;
 pub mod stats;

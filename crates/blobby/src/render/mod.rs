@@ -1,0 +1,319 @@
+//! Pictures of fields: rays cast against the field itself, no mesh.
+//!
+//! - **Rays** ([`trace`]): each ray is clipped to the field's bounds, then cut into segments
+//!   front to back; a segment whose conservative value range ([`Field::range`] over its
+//!   box) is positive holds no surface and is skipped whole, any other is halved until it is
+//!   under the pixel's footprint, where a change of sign is refined to the crossing by the
+//!   Illinois variant of regula falsi. A surface thinner than a pixel's footprint whose
+//!   samples never change sign is not drawn.
+//! - **Shading** ([`shade`]): the normal is the field's gradient; Blinn–Phong with a key
+//!   and a fill light (directional, from the camera's upper left and right), shadows from
+//!   the key light by a second ray, an ambient term, on a soft background; colours are mixed
+//!   in linear light and written as sRGB.
+//! - **Antialiasing**: `n × n` samples per pixel on a regular grid inside it (so a picture is
+//!   the same, to the byte, with one thread or many); rows run in parallel.
+//! - **Camera** ([`Camera`]): eye, target, up and vertical field of view; by default it
+//!   frames the field's bounds from the front, right and above (scenes are z-up, as in
+//!   Blender).
+
+mod shade;
+mod trace;
+
+pub use trace::{Hit, Tracer};
+
+use crate::field::{Aabb, Field};
+use glam::Vec3;
+use std::io::Write;
+use thiserror::Error;
+
+/// The largest image side.
+pub const MAX_SIDE: u32 = 16384;
+/// The most pixels in one image (64 megapixels).
+pub const MAX_PIXELS: u64 = 1 << 26;
+/// The most samples per pixel along each axis (16 × 16).
+pub const MAX_SAMPLES: u32 = 16;
+
+/// What went wrong.
+#[derive(Debug, Error)]
+pub enum RenderError {
+    /// The options or the scene cannot give a picture (the message says why).
+    #[error("{0}")]
+    Input(String),
+    /// The image would not fit in the memory budget.
+    #[error(transparent)]
+    Memory(#[from] crate::limits::MemoryError),
+    /// Writing the image failed.
+    #[error("writing the image: {0}")]
+    Io(#[from] std::io::Error),
+}
+
+/// A pinhole camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    /// Where it is.
+    pub eye: Vec3,
+    /// The point at the image's centre.
+    pub target: Vec3,
+    /// Which way is up (need not be orthogonal to the view direction).
+    pub up: Vec3,
+    /// The vertical field of view, in degrees (0 to 179).
+    pub fov_y: f32,
+}
+
+impl Camera {
+    /// A camera that frames `bounds` (finite) in an image of `aspect` (width over height):
+    /// from the front, right and above, z up, 35 degrees vertically, the bounding sphere
+    /// just inside the narrower side.
+    pub fn framing(bounds: &Aabb, aspect: f32) -> Camera {
+        let centre = bounds.center();
+        let radius = (bounds.size().length() * 0.5).max(1e-6);
+        let fov_y = 35.0f32;
+        let half_y = (fov_y.to_radians() * 0.5).tan();
+        let half = half_y.min(half_y * aspect.max(1e-3));
+        let distance = radius * (1.0 + half * half).sqrt() / half * 1.02;
+        let dir = Vec3::new(0.55, -1.0, 0.45).normalize();
+        Camera {
+            eye: centre + dir * distance,
+            target: centre,
+            up: Vec3::Z,
+            fov_y,
+        }
+    }
+
+    /// The ray direction (unit) through image point `(x, y)` in pixels of a `w × h` image,
+    /// `(0, 0)` its upper left corner.
+    fn ray(&self, frame: &Frame, x: f32, y: f32) -> Vec3 {
+        let u = (2.0 * x / frame.w - 1.0) * frame.half_x;
+        let v = (1.0 - 2.0 * y / frame.h) * frame.half_y;
+        (frame.forward + frame.right * u + frame.up * v).normalize()
+    }
+}
+
+/// A camera's basis for one image size.
+struct Frame {
+    forward: Vec3,
+    right: Vec3,
+    up: Vec3,
+    half_x: f32,
+    half_y: f32,
+    w: f32,
+    h: f32,
+}
+
+/// How to render.
+#[derive(Clone, Debug)]
+pub struct RenderOptions {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Samples per pixel along each axis (`n × n` in all).
+    pub samples: u32,
+    /// The camera; `None` frames the field's bounds.
+    pub camera: Option<Camera>,
+    /// Shadows from the key light.
+    pub shadows: bool,
+    /// The surface's colour (linear RGB).
+    pub color: Vec3,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            width: 800,
+            height: 600,
+            samples: 2,
+            camera: None,
+            shadows: true,
+            color: Vec3::new(0.62, 0.66, 0.74),
+        }
+    }
+}
+
+/// A rendered image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// 8-bit sRGB, rows from the top, `3 * width * height` bytes.
+    pub rgb: Vec<u8>,
+    /// Per pixel, the share of its samples that hit the surface (0 to 1).
+    pub coverage: Vec<f32>,
+}
+
+impl Image {
+    /// Writes the image as an 8-bit RGB PNG.
+    pub fn write_png(&self, w: &mut dyn Write) -> Result<(), RenderError> {
+        let mut enc = png::Encoder::new(w, self.width, self.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        let mut writer = enc.write_header().map_err(png_error)?;
+        writer.write_image_data(&self.rgb).map_err(png_error)?;
+        writer.finish().map_err(png_error)?;
+        Ok(())
+    }
+}
+
+fn png_error(e: png::EncodingError) -> RenderError {
+    match e {
+        png::EncodingError::IoError(e) => RenderError::Io(e),
+        e => RenderError::Io(std::io::Error::other(e.to_string())),
+    }
+}
+
+/// Checks the options before any work: image size, samples, camera.
+fn check(opts: &RenderOptions) -> Result<(), RenderError> {
+    let (w, h) = (opts.width, opts.height);
+    if w == 0 || h == 0 || w > MAX_SIDE || h > MAX_SIDE {
+        return Err(RenderError::Input(format!(
+            "an image of {w} x {h} pixels: each side must be 1 to {MAX_SIDE}"
+        )));
+    }
+    if w as u64 * h as u64 > MAX_PIXELS {
+        return Err(RenderError::Input(format!(
+            "an image of {w} x {h} pixels is over {} megapixels",
+            MAX_PIXELS >> 20
+        )));
+    }
+    if opts.samples == 0 || opts.samples > MAX_SAMPLES {
+        return Err(RenderError::Input(format!(
+            "{} samples per pixel along each axis: give 1 to {MAX_SAMPLES}",
+            opts.samples
+        )));
+    }
+    if !opts.color.is_finite() || opts.color.min_element() < 0.0 {
+        return Err(RenderError::Input(
+            "the surface colour must be finite and not negative".into(),
+        ));
+    }
+    crate::limits::check_elements(w as u64 * h as u64, 3 + 4, || {
+        format!("an image of {w} x {h} pixels")
+    })?;
+    if let Some(c) = &opts.camera {
+        let view = c.target - c.eye;
+        if !(c.eye.is_finite() && c.target.is_finite() && c.up.is_finite()) {
+            return Err(RenderError::Input(
+                "the camera's eye, target and up must be finite".into(),
+            ));
+        }
+        if view.length() <= 0.0 {
+            return Err(RenderError::Input(
+                "the camera's eye and target are the same point".into(),
+            ));
+        }
+        if view.cross(c.up).length() <= 1e-6 * view.length() * c.up.length() {
+            return Err(RenderError::Input(
+                "the camera's up direction is zero or along its view direction".into(),
+            ));
+        }
+        if !(c.fov_y > 0.0 && c.fov_y < 179.0) {
+            return Err(RenderError::Input(format!(
+                "a field of view of {} degrees: give more than 0 and less than 179",
+                c.fov_y
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The part of `bounds` (finite) where the surface may be: the union of the boxes of a
+/// 16³ division whose value range reaches zero (a metaball group's bounds hold the elements'
+/// whole supports, far larger than its surface).
+fn surface_bounds(field: &dyn Field, bounds: &Aabb) -> Aabb {
+    const N: usize = 16;
+    let step = bounds.size() / N as f32;
+    let mut out = Aabb::EMPTY;
+    for z in 0..N {
+        for y in 0..N {
+            for x in 0..N {
+                let lo = bounds.min + step * Vec3::new(x as f32, y as f32, z as f32);
+                let b = Aabb::new(lo, lo + step);
+                if field.range(&b).lo <= 0.0 {
+                    out = out.union(&b);
+                }
+            }
+        }
+    }
+    if out.is_empty() { *bounds } else { out }
+}
+
+/// Renders `field` (inside negative) as `opts` says.
+pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderError> {
+    use rayon::prelude::*;
+    check(opts)?;
+    let (w, h) = (opts.width, opts.height);
+    let bounds = field.bounds();
+    let camera = match opts.camera {
+        Some(c) => c,
+        None if bounds.is_finite() && !bounds.is_empty() => {
+            Camera::framing(&surface_bounds(field, &bounds), w as f32 / h as f32)
+        }
+        None if bounds.is_empty() => Camera {
+            eye: Vec3::new(0.55, -1.0, 0.45) * 5.0,
+            target: Vec3::ZERO,
+            up: Vec3::Z,
+            fov_y: 35.0,
+        },
+        None => {
+            return Err(RenderError::Input(
+                "the scene is unbounded (an SDF plane, say), so no camera frames it: give one \
+                 (--eye and --target)"
+                    .into(),
+            ));
+        }
+    };
+    let tracer = Tracer::new(field, &camera, w.max(h))?;
+    let forward = (camera.target - camera.eye).normalize();
+    let right = forward.cross(camera.up).normalize();
+    let up = right.cross(forward);
+    let half_y = (camera.fov_y.to_radians() * 0.5).tan();
+    let frame = Frame {
+        forward,
+        right,
+        up,
+        half_x: half_y * w as f32 / h as f32,
+        half_y,
+        w: w as f32,
+        h: h as f32,
+    };
+    let lights = shade::Lights::new(&frame);
+    let n = opts.samples;
+    let mut rgb = vec![0u8; w as usize * h as usize * 3];
+    let mut coverage = vec![0.0f32; w as usize * h as usize];
+    rgb.par_chunks_mut(w as usize * 3)
+        .zip(coverage.par_chunks_mut(w as usize))
+        .enumerate()
+        .for_each(|(y, (row, cov))| {
+            for x in 0..w as usize {
+                let mut sum = Vec3::ZERO;
+                let mut hits = 0u32;
+                for sy in 0..n {
+                    for sx in 0..n {
+                        let px = x as f32 + (sx as f32 + 0.5) / n as f32;
+                        let py = y as f32 + (sy as f32 + 0.5) / n as f32;
+                        let dir = camera.ray(&frame, px, py);
+                        let c = match tracer.first_hit(camera.eye, dir) {
+                            Some(hit) => {
+                                hits += 1;
+                                shade::surface(&tracer, &lights, &hit, dir, opts)
+                            }
+                            None => shade::background(py / h as f32),
+                        };
+                        sum += c;
+                    }
+                }
+                let c = sum / (n * n) as f32;
+                row[3 * x..3 * x + 3].copy_from_slice(&shade::to_srgb8(c));
+                cov[x] = hits as f32 / (n * n) as f32;
+            }
+        });
+    Ok(Image {
+        width: w,
+        height: h,
+        rgb,
+        coverage,
+    })
+}

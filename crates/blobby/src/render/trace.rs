@@ -1,0 +1,222 @@
+//! Rays against a field: interval-pruned subdivision front to back, then a bracketed root.
+
+use super::{Camera, RenderError};
+use crate::field::{Aabb, Field};
+use glam::Vec3;
+
+/// Where a ray meets the surface.
+#[derive(Clone, Copy, Debug)]
+pub struct Hit {
+    /// The distance along the (unit) ray.
+    pub t: f32,
+    /// The point.
+    pub p: Vec3,
+    /// The unit outward normal (the field's gradient, or against the ray where it vanishes).
+    pub normal: Vec3,
+}
+
+/// Casts rays against one field.
+pub struct Tracer<'a> {
+    field: &'a dyn Field,
+    /// Where rays look for the surface: the field's bounds, cut to a large box about the
+    /// camera's target where they are infinite.
+    clip: Aabb,
+    /// The footprint of a pixel per unit of distance.
+    pixel: f32,
+    /// The smallest segment length anywhere.
+    floor: f32,
+}
+
+/// The most segments one ray visits (a ray through a field whose range is loose everywhere
+/// stops there, as a miss).
+const MAX_SEGMENTS: usize = 1 << 14;
+
+impl<'a> Tracer<'a> {
+    /// A tracer for images of `side` pixels along their longer side seen by `camera`. Fails
+    /// when the camera is inside the surface.
+    pub fn new(field: &'a dyn Field, camera: &Camera, side: u32) -> Result<Self, RenderError> {
+        let bounds = field.bounds();
+        let clip = if bounds.is_finite() {
+            bounds
+        } else {
+            let reach = 50.0 * (camera.target - camera.eye).length();
+            let around = Aabb::new(
+                camera.target - Vec3::splat(reach),
+                camera.target + Vec3::splat(reach),
+            );
+            bounds.intersection(&around)
+        };
+        let v = field.value(camera.eye);
+        if v < 0.0 || v.is_nan() {
+            let e = camera.eye;
+            return Err(RenderError::Input(format!(
+                "the camera at ({}, {}, {}) is inside the surface (the field is {v} there): \
+                 move the eye out",
+                e.x, e.y, e.z
+            )));
+        }
+        let pixel = 2.0 * (camera.fov_y.to_radians() * 0.5).tan() / side.max(1) as f32;
+        let floor = if clip.is_empty() {
+            1e-6
+        } else {
+            (clip.size().length() * 1e-6).max(1e-12)
+        };
+        Ok(Self {
+            field,
+            clip,
+            pixel,
+            floor,
+        })
+    }
+
+    /// The field.
+    pub fn field(&self) -> &dyn Field {
+        self.field
+    }
+
+    /// The parameters where the ray `o + t d` is inside the clip box (`t >= 0`).
+    fn span(&self, o: Vec3, d: Vec3) -> Option<(f32, f32)> {
+        if self.clip.is_empty() {
+            return None;
+        }
+        let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
+        for a in 0..3 {
+            let inv = 1.0 / d[a];
+            let (mut lo, mut hi) = (
+                (self.clip.min[a] - o[a]) * inv,
+                (self.clip.max[a] - o[a]) * inv,
+            );
+            if lo > hi {
+                std::mem::swap(&mut lo, &mut hi);
+            }
+            // A ray parallel to a slab and outside it gives NaN or an empty span.
+            if lo.is_nan() || hi.is_nan() {
+                if o[a] < self.clip.min[a] || o[a] > self.clip.max[a] {
+                    return None;
+                }
+                continue;
+            }
+            t0 = t0.max(lo);
+            t1 = t1.min(hi);
+        }
+        (t0 <= t1 && t1.is_finite()).then_some((t0, t1))
+    }
+
+    /// The first crossing of the ray from the eye `o` along the unit direction `d`, to the
+    /// precision of a pixel's footprint there.
+    pub fn first_hit(&self, o: Vec3, d: Vec3) -> Option<Hit> {
+        self.cast(o, d, f32::INFINITY, 0.0)
+    }
+
+    /// Whether the ray from `hit` towards the unit direction `d` (a light's) meets the
+    /// surface, to the precision of the footprint of the pixel that saw `hit`: the ray starts
+    /// two footprints off the surface, so that it does not find the surface it leaves.
+    pub fn shadowed(&self, hit: &Hit, d: Vec3) -> bool {
+        let base = self.footprint(hit.t);
+        let o = hit.p + hit.normal * (2.0 * base);
+        self.cast(o, d, f32::INFINITY, base).is_some()
+    }
+
+    /// The footprint of a pixel at distance `t` from the eye.
+    pub fn footprint(&self, t: f32) -> f32 {
+        (t * self.pixel * 0.5).max(self.floor)
+    }
+
+    fn cast(&self, o: Vec3, d: Vec3, max: f32, base: f32) -> Option<Hit> {
+        let (t0, t1) = self.span(o, d)?;
+        let t1 = t1.min(max);
+        if t0 > t1 {
+            return None;
+        }
+        let at = |t: f32| o + d * t;
+        let mut stack: Vec<(f32, f32)> = Vec::with_capacity(64);
+        stack.push((t0, t1));
+        let mut visited = 0;
+        // The last value taken, to share segment ends.
+        let mut last: Option<(f32, f32)> = None;
+        let mut value = |t: f32| match last {
+            Some((lt, v)) if lt == t => v,
+            _ => {
+                let v = self.field.value(at(t));
+                last = Some((t, v));
+                v
+            }
+        };
+        while let Some((a, b)) = stack.pop() {
+            visited += 1;
+            if visited > MAX_SEGMENTS {
+                return None;
+            }
+            let (pa, pb) = (at(a), at(b));
+            let r = self.field.range(&Aabb::new(pa.min(pb), pa.max(pb)));
+            if r.lo > 0.0 {
+                continue;
+            }
+            let eps = base + self.footprint(b);
+            if b - a > eps && r.hi >= 0.0 {
+                let m = 0.5 * (a + b);
+                stack.push((m, b));
+                stack.push((a, m));
+                continue;
+            }
+            let fa = value(a);
+            if fa < 0.0 {
+                return Some(self.hit(o, d, a));
+            }
+            let fb = value(b);
+            if fb < 0.0 {
+                let t = self.root(o, d, a, b, fa, fb);
+                return Some(self.hit(o, d, t));
+            }
+            if b - a > eps {
+                // Inside everywhere by the range, yet not at the ends: rounding; look closer.
+                let m = 0.5 * (a + b);
+                stack.push((m, b));
+                stack.push((a, m));
+            }
+        }
+        None
+    }
+
+    /// The crossing between `a` (outside, `fa > 0`... or 0) and `b` (inside, `fb < 0`).
+    fn root(&self, o: Vec3, d: Vec3, mut a: f32, mut b: f32, mut fa: f32, mut fb: f32) -> f32 {
+        let mut side = 0i8;
+        for _ in 0..30 {
+            let t = (a * fb - b * fa) / (fb - fa);
+            if !t.is_finite() || b - a <= self.floor * 0.01 {
+                break;
+            }
+            let ft = self.field.value(o + d * t);
+            if ft.is_nan() {
+                break;
+            }
+            if ft >= 0.0 {
+                a = t;
+                fa = ft;
+                if side == 1 {
+                    fb *= 0.5;
+                }
+                side = 1;
+            } else {
+                b = t;
+                fb = ft;
+                if side == -1 {
+                    fa *= 0.5;
+                }
+                side = -1;
+            }
+            if ft == 0.0 {
+                break;
+            }
+        }
+        // The outside end: a shadow ray from there starts outside.
+        a
+    }
+
+    fn hit(&self, o: Vec3, d: Vec3, t: f32) -> Hit {
+        let p = o + d * t;
+        let g = self.field.gradient(p);
+        let normal = g.try_normalize().unwrap_or(-d);
+        Hit { t, p, normal }
+    }
+}

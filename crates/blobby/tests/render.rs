@@ -1,0 +1,205 @@
+//! Ray-cast pictures: silhouettes against analytic discs, determinism, bad options.
+
+use blobby::Vec3;
+use blobby::field::{Field, Kernel, MetaElement, MetaGroup, MetaKind, Sdf};
+use blobby::render::{Camera, Image, RenderError, RenderOptions, render};
+
+/// The share of the union of two pixel masks that both hold.
+fn iou(a: &[bool], b: &[bool]) -> f64 {
+    let both = a.iter().zip(b).filter(|(x, y)| **x && **y).count();
+    let either = a.iter().zip(b).filter(|(x, y)| **x || **y).count();
+    both as f64 / either.max(1) as f64
+}
+
+/// The pixels whose centre lies inside the perspective image of a sphere of radius `r` at
+/// distance `d` straight ahead, in a `side`-pixel square image of vertical field of view
+/// `fov` degrees.
+fn disc(side: u32, r: f32, d: f32, fov: f32) -> Vec<bool> {
+    let alpha = (r / d).asin();
+    let radius = alpha.tan() / (fov.to_radians() * 0.5).tan() * side as f32 * 0.5;
+    let c = side as f32 * 0.5;
+    (0..side * side)
+        .map(|i| {
+            let (x, y) = ((i % side) as f32 + 0.5, (i / side) as f32 + 0.5);
+            ((x - c).powi(2) + (y - c).powi(2)).sqrt() < radius
+        })
+        .collect()
+}
+
+fn looking_at_origin(distance: f32, fov: f32) -> Camera {
+    Camera {
+        eye: Vec3::new(0.0, -distance, 0.0),
+        target: Vec3::ZERO,
+        up: Vec3::Z,
+        fov_y: fov,
+    }
+}
+
+fn silhouette(field: &dyn Field, camera: Camera, side: u32) -> Vec<bool> {
+    let opts = RenderOptions {
+        width: side,
+        height: side,
+        samples: 3,
+        camera: Some(camera),
+        ..Default::default()
+    };
+    let image = render(field, &opts).unwrap();
+    image.coverage.iter().map(|&c| c > 0.5).collect()
+}
+
+#[test]
+fn a_spheres_silhouette_is_the_analytic_disc() {
+    let side = 512;
+    let sphere = Sdf::Sphere { radius: 1.0 };
+    let got = silhouette(&sphere, looking_at_origin(6.0, 30.0), side);
+    let want = disc(side, 1.0, 6.0, 30.0);
+    let score = iou(&got, &want);
+    assert!(score > 0.995, "intersection over union {score}");
+}
+
+#[test]
+fn a_metaballs_silhouette_is_its_analytic_disc() {
+    // One Blender ball: stiffness s (1 - r²/R²)³ = threshold at r = R sqrt(1 - (t/s)^(1/3)).
+    let mut g = MetaGroup::new(Kernel::Blender, 0.6);
+    let mut e = MetaElement::new(MetaKind::Ball, Vec3::ZERO);
+    e.radius = 2.0;
+    e.stiffness = 2.0;
+    g.push(e);
+    let field = g.build();
+    let r = 2.0 * (1.0 - (0.6f32 / 2.0).cbrt()).sqrt();
+    let side = 512;
+    let got = silhouette(&field, looking_at_origin(8.0, 25.0), side);
+    let want = disc(side, r, 8.0, 25.0);
+    let score = iou(&got, &want);
+    assert!(score > 0.99, "intersection over union {score} (radius {r})");
+}
+
+fn picture(threads: usize) -> Image {
+    let scene = blobby::scene::load(
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/blobs.toml"),
+    )
+    .unwrap();
+    let field = scene.build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    let opts = RenderOptions {
+        width: 96,
+        height: 64,
+        ..Default::default()
+    };
+    pool.install(|| render(field.as_ref(), &opts).unwrap())
+}
+
+#[test]
+fn one_and_two_threads_give_the_same_picture_and_it_is_a_png() {
+    let one = picture(1);
+    let two = picture(2);
+    assert!(one == two, "the pictures differ");
+    let on = one.coverage.iter().filter(|&&c| c > 0.0).count();
+    assert!(on > 300 && on < 96 * 64 - 300, "{on} pixels on the surface");
+    // Lit and shaded: the surface is not one flat colour.
+    let shades: std::collections::BTreeSet<[u8; 3]> = one
+        .rgb
+        .chunks(3)
+        .zip(&one.coverage)
+        .filter(|(_, c)| **c == 1.0)
+        .map(|(p, _)| [p[0], p[1], p[2]])
+        .collect();
+    assert!(shades.len() > 50, "{} shades", shades.len());
+    let mut bytes = Vec::new();
+    one.write_png(&mut bytes).unwrap();
+    let decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (96, 64));
+    assert_eq!(&buf[..info.buffer_size()], &one.rgb[..]);
+}
+
+#[test]
+fn bad_options_are_refused_before_any_work() {
+    let sphere = Sdf::Sphere { radius: 1.0 };
+    let input = |opts: RenderOptions, needle: &str| match render(&sphere, &opts) {
+        Err(RenderError::Input(m)) => assert!(m.contains(needle), "{m:?} lacks {needle:?}"),
+        other => panic!("expected an input error with {needle:?}, got {other:?}"),
+    };
+    let base = RenderOptions {
+        width: 32,
+        height: 32,
+        ..Default::default()
+    };
+    input(
+        RenderOptions {
+            width: 0,
+            ..base.clone()
+        },
+        "0 x 32",
+    );
+    input(
+        RenderOptions {
+            width: 100_000,
+            height: 100_000,
+            ..base.clone()
+        },
+        "100000 x 100000",
+    );
+    input(
+        RenderOptions {
+            samples: 0,
+            ..base.clone()
+        },
+        "samples",
+    );
+    input(
+        RenderOptions {
+            camera: Some(looking_at_origin(0.5, 30.0)),
+            ..base.clone()
+        },
+        "inside the surface",
+    );
+    input(
+        RenderOptions {
+            camera: Some(Camera {
+                fov_y: 180.0,
+                ..looking_at_origin(5.0, 30.0)
+            }),
+            ..base.clone()
+        },
+        "field of view",
+    );
+    input(
+        RenderOptions {
+            camera: Some(Camera {
+                up: Vec3::Y,
+                ..looking_at_origin(5.0, 30.0)
+            }),
+            ..base.clone()
+        },
+        "up direction",
+    );
+    // An unbounded field needs a camera, and with one it renders.
+    let plane = Sdf::Plane {
+        normal: Vec3::Z,
+        offset: 0.0,
+    };
+    match render(&plane, &base) {
+        Err(RenderError::Input(m)) => assert!(m.contains("unbounded"), "{m}"),
+        other => panic!("{other:?}"),
+    }
+    let above = RenderOptions {
+        camera: Some(Camera {
+            eye: Vec3::new(0.0, -4.0, 1.0),
+            target: Vec3::new(0.0, 0.0, 1.0),
+            up: Vec3::Z,
+            fov_y: 40.0,
+        }),
+        ..base.clone()
+    };
+    let image = render(&plane, &above).unwrap();
+    // Looking level: the lower half of the picture sees the plane, the upper half the sky.
+    let row = |y: usize| &image.coverage[y * 32..(y + 1) * 32];
+    assert!((17..32).all(|y| row(y).iter().all(|&c| c == 1.0)));
+    assert!((0..15).all(|y| row(y).iter().all(|&c| c == 0.0)));
+}
