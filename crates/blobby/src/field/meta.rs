@@ -424,15 +424,15 @@ impl CullGrid {
         for z in r[2][0]..=r[2][1] {
             for y in r[1][0]..=r[1][1] {
                 for x in r[0][0]..=r[0][1] {
-                    let c = x + self.dims[0] * (y + self.dims[1] * z);
-                    out.extend_from_slice(
-                        &self.items[self.starts[c] as usize..self.starts[c + 1] as usize],
-                    );
+                    out.extend_from_slice(self.items_of(x + self.dims[0] * (y + self.dims[1] * z)));
                 }
             }
         }
-        out.sort_unstable();
-        out.dedup();
+        // One cell's list is sorted and unique already.
+        if (0..3).any(|a| r[a][0] != r[a][1]) {
+            out.sort_unstable();
+            out.dedup();
+        }
         out.retain(|&i| prep[i as usize].support.overlaps(b));
     }
 }

@@ -25,7 +25,19 @@ pub struct Tracer<'a> {
     pixel: f32,
     /// The smallest segment length anywhere.
     floor: f32,
+    /// Segments longer than this are halved without asking for their range: over a box of
+    /// much of the scene the range says nothing, and costs the most (a metaball group
+    /// gathers every element).
+    coarse: f32,
 }
+
+/// Segments across the clip box's diagonal below which ranges are taken.
+const COARSE_SEGMENTS: f32 = 32.0;
+
+/// The precision of shadow rays, in footprints of the pixel that saw the point they leave.
+const SHADOW_FOOTPRINTS: f32 = 4.0;
+/// The most segments one shadow ray visits.
+const MAX_SHADOW_SEGMENTS: usize = 2048;
 
 /// The most segments one ray visits (a ray through a field whose range is loose everywhere
 /// stops there, as a miss).
@@ -61,11 +73,17 @@ impl<'a> Tracer<'a> {
         } else {
             (clip.size().length() * 1e-6).max(1e-12)
         };
+        let coarse = if clip.is_empty() {
+            f32::INFINITY
+        } else {
+            clip.size().length() / COARSE_SEGMENTS
+        };
         Ok(Self {
             field,
             clip,
             pixel,
             floor,
+            coarse,
         })
     }
 
@@ -105,16 +123,19 @@ impl<'a> Tracer<'a> {
     /// The first crossing of the ray from the eye `o` along the unit direction `d`, to the
     /// precision of a pixel's footprint there.
     pub fn first_hit(&self, o: Vec3, d: Vec3) -> Option<Hit> {
-        self.cast(o, d, f32::INFINITY, 0.0)
+        self.cast(o, d, f32::INFINITY, 0.0, MAX_SEGMENTS)
     }
 
     /// Whether the ray from `hit` towards the unit direction `d` (a light's) meets the
-    /// surface, to the precision of the footprint of the pixel that saw `hit`: the ray starts
-    /// two footprints off the surface, so that it does not find the surface it leaves.
+    /// surface, to the precision of [`SHADOW_FOOTPRINTS`] footprints of the pixel that saw
+    /// `hit`: the ray starts twice that off the surface, so that it does not find the surface
+    /// it leaves. A ray that grazes a surface for more than [`MAX_SHADOW_SEGMENTS`] segments
+    /// counts as lit.
     pub fn shadowed(&self, hit: &Hit, d: Vec3) -> bool {
-        let base = self.footprint(hit.t);
+        let base = SHADOW_FOOTPRINTS * self.footprint(hit.t);
         let o = hit.p + hit.normal * (2.0 * base);
-        self.cast(o, d, f32::INFINITY, base).is_some()
+        self.cast(o, d, f32::INFINITY, base, MAX_SHADOW_SEGMENTS)
+            .is_some()
     }
 
     /// The footprint of a pixel at distance `t` from the eye.
@@ -122,7 +143,7 @@ impl<'a> Tracer<'a> {
         (t * self.pixel * 0.5).max(self.floor)
     }
 
-    fn cast(&self, o: Vec3, d: Vec3, max: f32, base: f32) -> Option<Hit> {
+    fn cast(&self, o: Vec3, d: Vec3, max: f32, base: f32, most: usize) -> Option<Hit> {
         let (t0, t1) = self.span(o, d)?;
         let t1 = t1.min(max);
         if t0 > t1 {
@@ -144,8 +165,14 @@ impl<'a> Tracer<'a> {
         };
         while let Some((a, b)) = stack.pop() {
             visited += 1;
-            if visited > MAX_SEGMENTS {
+            if visited > most {
                 return None;
+            }
+            if b - a > self.coarse {
+                let m = 0.5 * (a + b);
+                stack.push((m, b));
+                stack.push((a, m));
+                continue;
             }
             let (pa, pb) = (at(a), at(b));
             let r = self.field.range(&Aabb::new(pa.min(pb), pa.max(pb)));
