@@ -93,6 +93,10 @@ pub struct RenderArgs {
     /// No shadows.
     #[arg(long)]
     pub no_shadows: bool,
+    /// A turntable of this many frames, the camera turned about the vertical through its
+    /// target: OUT.png becomes OUT_0000.png, OUT_0001.png, ... (1 to 10000).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10000))]
+    pub frames: u32,
 }
 
 fn parse_size2(s: &str) -> Result<(u32, u32), String> {

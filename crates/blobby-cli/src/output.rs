@@ -64,7 +64,7 @@ fn folder_of(path: &Path) -> &Path {
 }
 
 /// The output's folder exists, is a folder, and a file can be made in it.
-fn check_folder(output: &Path) -> Result<()> {
+pub fn check_folder(output: &Path) -> Result<()> {
     let dir = folder_of(output);
     let meta = match std::fs::metadata(dir) {
         Ok(m) => m,

@@ -17,6 +17,7 @@ pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
             a.output.display()
         )));
     }
+    crate::output::check_folder(&a.output)?;
     crate::output::check_target(&a.output, &[a.scene.as_path()])?;
     let scene = blobby::scene::load(&a.scene).map_err(bad)?;
     let field = scene.build().map_err(bad)?;
@@ -37,27 +38,50 @@ pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
         shadows: !a.no_shadows,
         ..Default::default()
     };
-    let t = Instant::now();
-    let image = render(field.as_ref(), &opts).map_err(|e| match e {
+    let failed = |e: RenderError| match e {
         RenderError::Io(_) => anyhow::Error::new(e),
         e => bad(e),
-    })?;
-    let seconds = t.elapsed().as_secs_f64();
-    blobby::io::write_atomic(&a.output, |w| {
-        image
-            .write_png(w)
-            .map_err(|e| blobby::io::MeshIoError::Io(std::io::Error::other(e.to_string())))
-    })
-    .with_context(|| format!("writing {}", a.output.display()))?;
-    if !quiet {
-        let hit = image.coverage.iter().filter(|&&c| c > 0.0).count();
-        say!(
-            "{}: {} x {} pixels, {} samples each, in {seconds:.2} s ({hit} pixels on the surface)",
-            a.output.display(),
-            image.width,
-            image.height,
-            opts.samples * opts.samples
-        );
+    };
+    let camera = blobby::render::camera_for(field.as_ref(), &opts).map_err(failed)?;
+    let stem = a.output.file_stem().unwrap_or_default().to_string_lossy();
+    for k in 0..a.frames {
+        let (target, camera) = if a.frames == 1 {
+            (a.output.clone(), camera)
+        } else {
+            let angle = std::f32::consts::TAU * k as f32 / a.frames as f32;
+            (
+                a.output.with_file_name(format!("{stem}_{k:04}.png")),
+                camera.orbit(angle),
+            )
+        };
+        let opts = RenderOptions {
+            camera: Some(camera),
+            ..opts.clone()
+        };
+        let t = Instant::now();
+        let image = render(field.as_ref(), &opts).map_err(failed)?;
+        let seconds = t.elapsed().as_secs_f64();
+        blobby::io::write_atomic(&target, |w| {
+            image
+                .write_png(w)
+                .map_err(|e| blobby::io::MeshIoError::Io(std::io::Error::other(e.to_string())))
+        })
+        .map_err(|e| match e {
+            // The image's name is in the context: not a "mesh file".
+            blobby::io::MeshIoError::File { source, .. } => anyhow::Error::new(*source),
+            e => anyhow::Error::new(e),
+        })
+        .with_context(|| format!("writing {}", target.display()))?;
+        if !quiet {
+            let hit = image.coverage.iter().filter(|&&c| c > 0.0).count();
+            say!(
+                "{}: {} x {} pixels, {} samples each, in {seconds:.2} s ({hit} pixels on the surface)",
+                target.display(),
+                image.width,
+                image.height,
+                opts.samples * opts.samples
+            );
+        }
     }
     Ok(())
 }

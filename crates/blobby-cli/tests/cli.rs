@@ -974,5 +974,30 @@ fn render_writes_a_png_and_refuses_bad_flags() {
         &["inside the surface"],
     );
     bad(&["--eye", "1,2", "--target", "0,0,0"], &["X,Y,Z"]);
+    bad(&["--frames", "0"], &["frames"]);
     expect_bad_input(&d, &["render", s], &[".png"]);
+    let nowhere = d.join("missing/x.png");
+    let r = blobby(&["render", s, "-o", nowhere.to_str().unwrap()]);
+    assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
+    assert!(stderr(&r).contains("does not exist"), "{}", stderr(&r));
+    // A turntable: numbered frames, each a different view of the same scene.
+    let spin = d.join("spin.png");
+    let r = blobby(&[
+        "render",
+        s,
+        "-o",
+        spin.to_str().unwrap(),
+        "--size",
+        "40x30",
+        "--samples",
+        "1",
+        "--frames",
+        "3",
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    assert!(!spin.exists());
+    let frames: Vec<Vec<u8>> = (0..3)
+        .map(|k| std::fs::read(d.join(format!("spin_{k:04}.png"))).unwrap())
+        .collect();
+    assert!(frames[0] != frames[1] && frames[1] != frames[2]);
 }

@@ -203,3 +203,22 @@ fn bad_options_are_refused_before_any_work() {
     assert!((17..32).all(|y| row(y).iter().all(|&c| c == 1.0)));
     assert!((0..15).all(|y| row(y).iter().all(|&c| c == 0.0)));
 }
+
+#[test]
+fn a_turntable_orbits_the_target_about_up() {
+    let c = Camera {
+        eye: Vec3::new(0.0, -5.0, 2.0),
+        target: Vec3::new(0.0, 0.0, 1.0),
+        up: Vec3::Z,
+        fov_y: 35.0,
+    };
+    let quarter = c.orbit(std::f32::consts::FRAC_PI_2);
+    assert!(
+        (quarter.eye - Vec3::new(5.0, 0.0, 2.0)).length() < 1e-5,
+        "{:?}",
+        quarter.eye
+    );
+    assert_eq!(quarter.target, c.target);
+    let full = c.orbit(std::f32::consts::TAU);
+    assert!((full.eye - c.eye).length() < 1e-5);
+}

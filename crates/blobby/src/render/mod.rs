@@ -80,6 +80,17 @@ impl Camera {
         }
     }
 
+    /// The camera turned by `angle` radians about the line through its target along its
+    /// up direction (a turntable: frame `k` of `n` is `orbit(2π k / n)`).
+    pub fn orbit(&self, angle: f32) -> Camera {
+        let axis = self.up.normalize_or_zero();
+        let q = glam::Quat::from_axis_angle(axis, angle);
+        Camera {
+            eye: self.target + q * (self.eye - self.target),
+            ..*self
+        }
+    }
+
     /// The ray direction (unit) through image point `(x, y)` in pixels of a `w × h` image,
     /// `(0, 0)` its upper left corner.
     fn ray(&self, frame: &Frame, x: f32, y: f32) -> Vec3 {
@@ -240,13 +251,12 @@ fn surface_bounds(field: &dyn Field, bounds: &Aabb) -> Aabb {
     if out.is_empty() { *bounds } else { out }
 }
 
-/// Renders `field` (inside negative) as `opts` says.
-pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderError> {
-    use rayon::prelude::*;
-    check(opts)?;
-    let (w, h) = (opts.width, opts.height);
+/// The camera `opts` gives, or the one that frames `field`'s surface in an image of
+/// `opts`' size.
+pub fn camera_for(field: &dyn Field, opts: &RenderOptions) -> Result<Camera, RenderError> {
+    let (w, h) = (opts.width.max(1), opts.height.max(1));
     let bounds = field.bounds();
-    let camera = match opts.camera {
+    Ok(match opts.camera {
         Some(c) => c,
         None if bounds.is_finite() && !bounds.is_empty() => {
             Camera::framing(&surface_bounds(field, &bounds), w as f32 / h as f32)
@@ -264,7 +274,15 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
                     .into(),
             ));
         }
-    };
+    })
+}
+
+/// Renders `field` (inside negative) as `opts` says.
+pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderError> {
+    use rayon::prelude::*;
+    check(opts)?;
+    let (w, h) = (opts.width, opts.height);
+    let camera = camera_for(field, opts)?;
     let tracer = Tracer::new(field, &camera, w.max(h))?;
     let forward = (camera.target - camera.eye).normalize();
     let right = forward.cross(camera.up).normalize();
