@@ -26,10 +26,12 @@ mod octree;
 mod refine;
 mod rule;
 mod sampled;
+mod squares;
 mod tetra;
 mod volume;
 
 pub use blobs::BlobStats;
+pub use squares::{Contours, marching_squares};
 pub use volume::{
     Inside, VolumeOptions, extract_volume, extract_volume_into, extract_volume_stats,
 };
