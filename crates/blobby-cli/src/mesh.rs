@@ -200,13 +200,28 @@ fn progress(
     Option<indicatif::ProgressBar>,
     Option<blobby::extract::Progress>,
 ) {
+    progress_in(quiet, label, "bricks")
+}
+
+/// A progress bar on standard error (none when quiet or not a terminal) counting `unit`s,
+/// and the callback that moves it.
+pub(crate) fn progress_in(
+    quiet: bool,
+    label: String,
+    unit: &str,
+) -> (
+    Option<indicatif::ProgressBar>,
+    Option<blobby::extract::Progress>,
+) {
     if quiet || !std::io::stderr().is_terminal() {
         return (None, None);
     }
     let pb = indicatif::ProgressBar::new(0);
     pb.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:40}] {pos}/{len} bricks")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(&format!(
+            "{{spinner}} {{msg}} [{{bar:40}}] {{pos}}/{{len}} {unit}"
+        ))
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     pb.set_message(label);
     let bar = pb.clone();

@@ -58,8 +58,18 @@ pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
             camera: Some(camera),
             ..opts.clone()
         };
+        let (pb, cb) =
+            crate::mesh::progress_in(quiet, format!("rendering {}", target.display()), "rows");
+        let opts = RenderOptions {
+            progress: cb,
+            ..opts
+        };
         let t = Instant::now();
-        let image = render(field.as_ref(), &opts).map_err(failed)?;
+        let image = render(field.as_ref(), &opts);
+        if let Some(pb) = pb {
+            pb.finish_and_clear();
+        }
+        let image = image.map_err(failed)?;
         let seconds = t.elapsed().as_secs_f64();
         blobby::io::write_atomic(&target, |w| {
             image

@@ -222,3 +222,24 @@ fn a_turntable_orbits_the_target_about_up() {
     let full = c.orbit(std::f32::consts::TAU);
     assert!((full.eye - c.eye).length() < 1e-5);
 }
+
+#[test]
+fn progress_counts_every_row_once() {
+    use std::sync::{Arc, Mutex};
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let log = seen.clone();
+    let opts = RenderOptions {
+        width: 24,
+        height: 17,
+        samples: 1,
+        camera: Some(looking_at_origin(6.0, 30.0)),
+        progress: Some(Arc::new(move |done, all| {
+            log.lock().unwrap().push((done, all))
+        })),
+        ..Default::default()
+    };
+    render(&Sdf::Sphere { radius: 1.0 }, &opts).unwrap();
+    let mut got = seen.lock().unwrap().clone();
+    got.sort_unstable();
+    assert_eq!(got, (1..=17).map(|k| (k, 17)).collect::<Vec<_>>());
+}

@@ -112,7 +112,7 @@ struct Frame {
 }
 
 /// How to render.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct RenderOptions {
     /// Image width in pixels.
     pub width: u32,
@@ -126,6 +126,21 @@ pub struct RenderOptions {
     pub shadows: bool,
     /// The surface's colour (linear RGB).
     pub color: Vec3,
+    /// Called now and then from worker threads with `(rows done, rows in all)`.
+    pub progress: Option<crate::extract::Progress>,
+}
+
+impl std::fmt::Debug for RenderOptions {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RenderOptions")
+            .field("width", &self.width)
+            .field("height", &self.height)
+            .field("samples", &self.samples)
+            .field("camera", &self.camera)
+            .field("shadows", &self.shadows)
+            .field("color", &self.color)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Default for RenderOptions {
@@ -137,6 +152,7 @@ impl Default for RenderOptions {
             camera: None,
             shadows: true,
             color: Vec3::new(0.62, 0.66, 0.74),
+            progress: None,
         }
     }
 }
@@ -301,6 +317,7 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
     let n = opts.samples;
     let mut rgb = vec![0u8; w as usize * h as usize * 3];
     let mut coverage = vec![0.0f32; w as usize * h as usize];
+    let rows_done = std::sync::atomic::AtomicU64::new(0);
     rgb.par_chunks_mut(w as usize * 3)
         .zip(coverage.par_chunks_mut(w as usize))
         .enumerate()
@@ -326,6 +343,10 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
                 let c = sum / (n * n) as f32;
                 row[3 * x..3 * x + 3].copy_from_slice(&shade::to_srgb8(c));
                 cov[x] = hits as f32 / (n * n) as f32;
+            }
+            if let Some(p) = &opts.progress {
+                let done = rows_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                p(done, h as u64);
             }
         });
     Ok(Image {
