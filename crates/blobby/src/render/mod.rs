@@ -3,9 +3,9 @@
 //! - **Rays** ([`trace`]): each ray is clipped to the field's bounds, then cut into segments
 //!   front to back; a segment whose conservative value range ([`Field::range`] over its
 //!   box) is positive holds no surface and is skipped whole, any other is halved until it is
-//!   under the pixel's footprint, where a change of sign is refined to the crossing by the
-//!   Illinois variant of regula falsi. A surface thinner than a pixel's footprint whose
-//!   samples never change sign is not drawn.
+//!   under the pixel's footprint (segments over a 32nd of the scene are halved unasked), where
+//!   a change of sign is refined to the crossing by the Illinois variant of regula falsi. A
+//!   surface thinner than a pixel's footprint whose samples never change sign is not drawn.
 //! - **Shading** ([`shade`]): the normal is the field's gradient; Blinn–Phong with a key
 //!   and a fill light (directional, from the camera's upper left and right), shadows from
 //!   the key light by a second ray, an ambient term, on a soft background; colours are mixed
@@ -13,8 +13,8 @@
 //! - **Antialiasing**: `n × n` samples per pixel on a regular grid inside it (so a picture is
 //!   the same, to the byte, with one thread or many); rows run in parallel.
 //! - **Camera** ([`Camera`]): eye, target, up and vertical field of view; by default it
-//!   frames the field's bounds from the front, right and above (scenes are z-up, as in
-//!   Blender).
+//!   frames the part of the field's bounds where the surface may be, from the front, right
+//!   and above (scenes are z-up, as in Blender).
 
 mod shade;
 mod trace;

@@ -205,7 +205,8 @@ impl<'a> Tracer<'a> {
         None
     }
 
-    /// The crossing between `a` (outside, `fa > 0`... or 0) and `b` (inside, `fb < 0`).
+    /// The crossing between `a` (outside, `fa >= 0`) and `b` (inside, `fb < 0`): the outside
+    /// end of the last bracket.
     fn root(&self, o: Vec3, d: Vec3, mut a: f32, mut b: f32, mut fa: f32, mut fb: f32) -> f32 {
         let mut side = 0i8;
         for _ in 0..30 {
