@@ -97,6 +97,12 @@ pub struct RenderArgs {
     /// target: OUT.png becomes OUT_0000.png, OUT_0001.png, ... (1 to 10000).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10000))]
     pub frames: u32,
+    /// Also write the depth as a 16-bit grey PNG (white nearest, black for no surface).
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
+    /// Also write the normals as an RGB PNG (x, y, z from -1..1 to 0..255).
+    #[arg(long)]
+    pub normals: Option<PathBuf>,
 }
 
 fn parse_size2(s: &str) -> Result<(u32, u32), String> {

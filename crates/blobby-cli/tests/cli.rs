@@ -1000,4 +1000,28 @@ fn render_writes_a_png_and_refuses_bad_flags() {
         .map(|k| std::fs::read(d.join(format!("spin_{k:04}.png"))).unwrap())
         .collect();
     assert!(frames[0] != frames[1] && frames[1] != frames[2]);
+    // Depth and normal images beside the picture: 16-bit grey and 8-bit RGB PNGs.
+    let (depth, normals) = (d.join("depth.png"), d.join("normals.png"));
+    let r = blobby(&[
+        "render",
+        s,
+        "-o",
+        o,
+        "--size",
+        "64x48",
+        "--samples",
+        "1",
+        "--depth",
+        depth.to_str().unwrap(),
+        "--normals",
+        normals.to_str().unwrap(),
+    ]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let header = |p: &Path| std::fs::read(p).unwrap()[16..26].to_vec();
+    assert_eq!(header(&depth), [0, 0, 0, 64, 0, 0, 0, 48, 16, 0]);
+    assert_eq!(header(&normals), [0, 0, 0, 64, 0, 0, 0, 48, 8, 2]);
+    bad(
+        &["--depth", d.join("depth.jpg").to_str().unwrap()],
+        &[".png"],
+    );
 }

@@ -44,6 +44,12 @@ fn silhouette(field: &dyn Field, camera: Camera, side: u32) -> Vec<bool> {
         ..Default::default()
     };
     let image = render(field, &opts).unwrap();
+    // Depth and normals where the surface is, nothing elsewhere.
+    for k in 0..image.coverage.len() {
+        let hit = image.coverage[k] > 0.0;
+        assert_eq!(image.depth[k].is_finite(), hit);
+        assert_eq!(image.normals[k] != Vec3::ZERO, hit);
+    }
     image.coverage.iter().map(|&c| c > 0.5).collect()
 }
 
@@ -55,6 +61,25 @@ fn a_spheres_silhouette_is_the_analytic_disc() {
     let want = disc(side, 1.0, 6.0, 30.0);
     let score = iou(&got, &want);
     assert!(score > 0.995, "intersection over union {score}");
+    // At the image's centre the sphere is 5 away and faces the eye.
+    let image = render(
+        &sphere,
+        &RenderOptions {
+            width: 65,
+            height: 65,
+            samples: 1,
+            camera: Some(looking_at_origin(6.0, 30.0)),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let centre = 32 * 65 + 32;
+    assert!(
+        (image.depth[centre] - 5.0).abs() < 1e-3,
+        "{}",
+        image.depth[centre]
+    );
+    assert!((image.normals[centre] - Vec3::new(0.0, -1.0, 0.0)).length() < 1e-3);
 }
 
 #[test]

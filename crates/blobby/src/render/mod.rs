@@ -168,20 +168,95 @@ pub struct Image {
     pub rgb: Vec<u8>,
     /// Per pixel, the share of its samples that hit the surface (0 to 1).
     pub coverage: Vec<f32>,
+    /// Per pixel, the mean distance from the eye of its samples that hit (infinite where
+    /// none did).
+    pub depth: Vec<f32>,
+    /// Per pixel, the mean unit normal of its samples that hit (zero where none did).
+    pub normals: Vec<Vec3>,
 }
 
 impl Image {
     /// Writes the image as an 8-bit RGB PNG.
     pub fn write_png(&self, w: &mut dyn Write) -> Result<(), RenderError> {
-        let mut enc = png::Encoder::new(w, self.width, self.height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
-        let mut writer = enc.write_header().map_err(png_error)?;
-        writer.write_image_data(&self.rgb).map_err(png_error)?;
-        writer.finish().map_err(png_error)?;
-        Ok(())
+        write_png(
+            w,
+            self.width,
+            self.height,
+            png::ColorType::Rgb,
+            png::BitDepth::Eight,
+            &self.rgb,
+        )
     }
+
+    /// Writes the depth as a 16-bit grey PNG: white at the nearest surface, black at the
+    /// farthest and where nothing was hit.
+    pub fn write_depth_png(&self, w: &mut dyn Write) -> Result<(), RenderError> {
+        let hit = self.depth.iter().copied().filter(|d| d.is_finite());
+        let near = hit.clone().fold(f32::INFINITY, f32::min);
+        let far = hit.fold(f32::NEG_INFINITY, f32::max);
+        let span = (far - near).max(f32::MIN_POSITIVE);
+        let bytes: Vec<u8> = self
+            .depth
+            .iter()
+            .flat_map(|&d| {
+                let v = if d.is_finite() {
+                    (1.0 - 0.9 * (d - near) / span) * 65535.0
+                } else {
+                    0.0
+                };
+                (v.round().clamp(0.0, 65535.0) as u16).to_be_bytes()
+            })
+            .collect();
+        write_png(
+            w,
+            self.width,
+            self.height,
+            png::ColorType::Grayscale,
+            png::BitDepth::Sixteen,
+            &bytes,
+        )
+    }
+
+    /// Writes the normals as an 8-bit RGB PNG, each component mapped from [-1, 1] to
+    /// [0, 255] (mid grey where nothing was hit).
+    pub fn write_normals_png(&self, w: &mut dyn Write) -> Result<(), RenderError> {
+        let bytes: Vec<u8> = self
+            .normals
+            .iter()
+            .flat_map(|n| {
+                n.to_array()
+                    .map(|c| ((c * 0.5 + 0.5) * 255.0).round().clamp(0.0, 255.0) as u8)
+            })
+            .collect();
+        write_png(
+            w,
+            self.width,
+            self.height,
+            png::ColorType::Rgb,
+            png::BitDepth::Eight,
+            &bytes,
+        )
+    }
+}
+
+fn write_png(
+    w: &mut dyn Write,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+) -> Result<(), RenderError> {
+    let mut enc = png::Encoder::new(w, width, height);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    if color == png::ColorType::Rgb && depth == png::BitDepth::Eight {
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+    }
+    let mut writer = enc.write_header().map_err(png_error)?;
+    writer.write_image_data(data).map_err(png_error)?;
+    writer.finish().map_err(png_error)?;
+    Ok(())
 }
 
 fn png_error(e: png::EncodingError) -> RenderError {
@@ -216,7 +291,7 @@ fn check(opts: &RenderOptions) -> Result<(), RenderError> {
             "the surface colour must be finite and not negative".into(),
         ));
     }
-    crate::limits::check_elements(w as u64 * h as u64, 3 + 4, || {
+    crate::limits::check_elements(w as u64 * h as u64, 3 + 4 + 4 + 12, || {
         format!("an image of {w} x {h} pixels")
     })?;
     if let Some(c) = &opts.camera {
@@ -317,14 +392,19 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
     let n = opts.samples;
     let mut rgb = vec![0u8; w as usize * h as usize * 3];
     let mut coverage = vec![0.0f32; w as usize * h as usize];
+    let mut depth = vec![f32::INFINITY; w as usize * h as usize];
+    let mut normals = vec![Vec3::ZERO; w as usize * h as usize];
     let rows_done = std::sync::atomic::AtomicU64::new(0);
     rgb.par_chunks_mut(w as usize * 3)
         .zip(coverage.par_chunks_mut(w as usize))
+        .zip(depth.par_chunks_mut(w as usize))
+        .zip(normals.par_chunks_mut(w as usize))
         .enumerate()
-        .for_each(|(y, (row, cov))| {
+        .for_each(|(y, (((row, cov), dep), nor))| {
             for x in 0..w as usize {
                 let mut sum = Vec3::ZERO;
                 let mut hits = 0u32;
+                let (mut t_sum, mut n_sum) = (0.0f32, Vec3::ZERO);
                 for sy in 0..n {
                     for sx in 0..n {
                         let px = x as f32 + (sx as f32 + 0.5) / n as f32;
@@ -333,6 +413,8 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
                         let c = match tracer.first_hit(camera.eye, dir) {
                             Some(hit) => {
                                 hits += 1;
+                                t_sum += hit.t;
+                                n_sum += hit.normal;
                                 shade::surface(&tracer, &lights, &hit, dir, opts)
                             }
                             None => shade::background(py / h as f32),
@@ -343,6 +425,10 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
                 let c = sum / (n * n) as f32;
                 row[3 * x..3 * x + 3].copy_from_slice(&shade::to_srgb8(c));
                 cov[x] = hits as f32 / (n * n) as f32;
+                if hits > 0 {
+                    dep[x] = t_sum / hits as f32;
+                    nor[x] = n_sum.normalize_or_zero();
+                }
             }
             if let Some(p) = &opts.progress {
                 let done = rows_done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
@@ -354,5 +440,7 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
         height: h,
         rgb,
         coverage,
+        depth,
+        normals,
     })
 }
