@@ -268,3 +268,39 @@ fn progress_counts_every_row_once() {
     got.sort_unstable();
     assert_eq!(got, (1..=17).map(|k| (k, 17)).collect::<Vec<_>>());
 }
+
+/// A distance field (SDF primitives and CSG) sphere-traced and cast by value ranges gives
+/// the same picture: the same silhouette, and shading within rounding.
+#[test]
+fn sphere_tracing_and_ranges_agree_on_a_distance_field() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples/shapes.toml");
+    let field = blobby::scene::load(&path).unwrap().build().unwrap();
+    assert_eq!(field.lipschitz(), Some(1.0));
+    let shot = |sphere_tracing: bool| {
+        render(
+            field.as_ref(),
+            &RenderOptions {
+                width: 160,
+                height: 120,
+                samples: 2,
+                sphere_tracing,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+    };
+    let (a, b) = (shot(true), shot(false));
+    let mask = |i: &Image| i.coverage.iter().map(|&c| c > 0.5).collect::<Vec<_>>();
+    let score = iou(&mask(&a), &mask(&b));
+    assert!(score > 0.995, "intersection over union {score}");
+    let mse = a
+        .rgb
+        .iter()
+        .zip(&b.rgb)
+        .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
+        .sum::<f64>()
+        / a.rgb.len() as f64;
+    let psnr = 10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10();
+    assert!(psnr > 40.0, "PSNR {psnr} dB");
+    assert!(a.coverage.iter().filter(|&&c| c > 0.0).count() > 2000);
+}

@@ -9,12 +9,13 @@ use blobby::mesh::validate;
 use blobby::scene::{self, Scene, SceneError};
 use std::path::{Path, PathBuf};
 
-const EXAMPLES: [&str; 5] = [
+const EXAMPLES: [&str; 6] = [
     "blobs.toml",
     "meta-types.toml",
     "csg.toml",
     "thousand-balls.toml",
     "figure.toml",
+    "shapes.toml",
 ];
 
 fn examples_dir() -> PathBuf {
@@ -99,6 +100,80 @@ fn bulk_values_and_gradients_match_single_points_on_every_example() {
             steep += (g.length() > 1e-2) as usize;
         }
         assert!(steep > 20, "{name}: {steep} points with a gradient");
+    }
+}
+
+/// Every example's field along rays (what ray casting asks: a metaball group's active
+/// elements, CSG and transforms passing the ray on) gives the values of single points, and
+/// ranges that hold them; a field that claims a Lipschitz constant keeps to it.
+#[test]
+fn fields_along_rays_match_points_on_every_example() {
+    use blobby::field::Ray;
+    for name in EXAMPLES {
+        let field = example(name).build().unwrap();
+        let b = field.bounds();
+        let (c, r) = (b.center(), b.size().length());
+        let mut checked = 0;
+        for k in 0..40 {
+            let f = k as f32;
+            let eye = c + Vec3::new((f * 0.9).cos(), (f * 0.9).sin(), 0.4 * (f * 0.3).cos()) * r;
+            let aim = c
+                + (b.max - b.min)
+                    * 0.3
+                    * Vec3::new((f * 1.7).sin(), (f * 2.3).cos(), (f * 0.7).sin());
+            // Unnormalised on purpose: a transform passes its ray on so.
+            let dir = (aim - eye) * 0.5;
+            let ray = Ray {
+                origin: eye,
+                dir,
+                t0: 0.0,
+                t1: 4.0,
+            };
+            let view = field.along(&ray);
+            let ts: Vec<f32> = (0..=200).map(|i| 4.0 * i as f32 / 200.0).collect();
+            let vs: Vec<f32> = ts.iter().map(|&t| field.value(ray.at(t))).collect();
+            for (&t, &v) in ts.iter().zip(&vs) {
+                let w = view.value(t);
+                assert!(
+                    (w - v).abs() <= 1e-4 * (1.0 + v.abs()),
+                    "{name}: ray {k} at {t}: {w} vs {v}"
+                );
+            }
+            for i in 0..20 {
+                let (a, z) = (i * 10, (i * 10 + 3 + i % 7).min(200));
+                let range = view.range(ts[a], ts[z]);
+                for &v in &vs[a..=z] {
+                    assert!(
+                        range.lo <= v + 1e-4 * (1.0 + v.abs())
+                            && v <= range.hi + 1e-4 * (1.0 + v.abs()),
+                        "{name}: ray {k} over [{}, {}]: {v} outside {range:?}",
+                        ts[a],
+                        ts[z]
+                    );
+                }
+            }
+            checked += vs.iter().any(|&v| v < 0.0) as usize;
+        }
+        assert!(checked > 3, "{name}: only {checked} rays met the surface");
+        match field.lipschitz() {
+            Some(l) => {
+                for k in 0..2000 {
+                    let f = k as f32;
+                    let p = c
+                        + (b.max - b.min)
+                            * 0.6
+                            * Vec3::new((f * 0.37).sin(), (f * 0.71).cos(), (f * 1.13).sin());
+                    let q =
+                        p + Vec3::new((f * 2.1).cos(), (f * 1.3).sin(), (f * 0.5).cos()) * 0.05 * r;
+                    let (vp, vq) = (field.value(p), field.value(q));
+                    assert!(
+                        (vp - vq).abs() <= l * p.distance(q) * (1.0 + 1e-4) + 1e-5,
+                        "{name}: {vp} at {p} and {vq} at {q} are steeper than {l}"
+                    );
+                }
+            }
+            None => assert!(!name.starts_with("shapes"), "{name} is a distance field"),
+        }
     }
 }
 

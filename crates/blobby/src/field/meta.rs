@@ -16,7 +16,7 @@
 //! `s = min(stiffness, 10)`, negated for a negative element) a scene made in Blender gives the
 //! same surface. An isolated ball's surface is at `radius * sqrt(1 - (threshold/s)^(1/3))`.
 
-use super::{Aabb, Field, Interval, Lattice};
+use super::{Aabb, Field, Interval, Lattice, Ray, RayField};
 use glam::{Mat3, Quat, Vec3};
 use std::cell::RefCell;
 
@@ -437,8 +437,185 @@ impl CullGrid {
     }
 }
 
+impl CullGrid {
+    /// Calls `f` with the items of every cell the ray's span crosses, front to back (a cell
+    /// at a time, by Amanatides and Woo's walk); an item in several cells comes once a cell.
+    fn along(&self, ray: &Ray, mut f: impl FnMut(u32)) {
+        let cell = 1.0 / self.inv_cell;
+        let dims = Vec3::new(
+            self.dims[0] as f32,
+            self.dims[1] as f32,
+            self.dims[2] as f32,
+        );
+        let bounds = Aabb::new(self.origin, self.origin + dims * cell);
+        let Some((t0, t1)) = ray.clip(&bounds) else {
+            return;
+        };
+        let start = ((ray.at(t0) - self.origin) * self.inv_cell).floor();
+        let mut idx = [0i64; 3];
+        let mut step = [0i64; 3];
+        let mut next = [f32::INFINITY; 3];
+        let mut delta = [f32::INFINITY; 3];
+        for a in 0..3 {
+            idx[a] = (start[a].max(0.0) as i64).min(self.dims[a] as i64 - 1);
+            let d = ray.dir[a];
+            if d > 0.0 {
+                step[a] = 1;
+                next[a] = (self.origin[a] + (idx[a] + 1) as f32 * cell - ray.origin[a]) / d;
+                delta[a] = cell / d;
+            } else if d < 0.0 {
+                step[a] = -1;
+                next[a] = (self.origin[a] + idx[a] as f32 * cell - ray.origin[a]) / d;
+                delta[a] = -cell / d;
+            }
+        }
+        // At most every cell of a line across the grid.
+        for _ in 0..self.dims.iter().sum::<usize>() + 3 {
+            let c =
+                idx[0] as usize + self.dims[0] * (idx[1] as usize + self.dims[1] * idx[2] as usize);
+            self.items_of(c).iter().for_each(|&i| f(i));
+            let a = if next[0] <= next[1] && next[0] <= next[2] {
+                0
+            } else if next[1] <= next[2] {
+                1
+            } else {
+                2
+            };
+            if next[a] > t1 {
+                return;
+            }
+            idx[a] += step[a];
+            if idx[a] < 0 || idx[a] >= self.dims[a] as i64 {
+                return;
+            }
+            next[a] += delta[a];
+        }
+    }
+}
+
+/// An element met by a ray: the span of the ray inside its support box, and its index.
+#[derive(Clone, Copy, Debug)]
+struct Active {
+    t_in: f32,
+    t_out: f32,
+    index: u32,
+    /// For a ball, where the ray passes closest to its centre, and the squared distance
+    /// there: the squared distance at `t` is `h2 + |dir|² (t - tc)²`.
+    tc: f32,
+    h2: f32,
+}
+
 thread_local! {
     static GATHER: RefCell<Vec<u32>> = const { RefCell::new(Vec::new()) };
+    /// Lists of active elements to reuse, one per ray in flight on this thread.
+    static ACTIVE: RefCell<Vec<Vec<Active>>> = const { RefCell::new(Vec::new()) };
+    /// Per element, the last ray that met it (`.0` counts the rays).
+    static MET: RefCell<(u32, Vec<u32>)> = const { RefCell::new((0, Vec::new())) };
+}
+
+/// The span of `ray` inside the sphere about `c` of radius `r`, with where the ray passes
+/// closest to `c` and the squared distance there.
+#[inline]
+fn sphere_span(ray: &Ray, c: Vec3, r: f32) -> Option<(f32, f32, f32, f32)> {
+    let oc = ray.origin - c;
+    let a = ray.dir.length_squared();
+    let b = oc.dot(ray.dir);
+    let tc = -b / a;
+    let h2 = (oc + ray.dir * tc).length_squared();
+    let disc = a * (r * r - h2);
+    if disc.is_nan() || disc < 0.0 {
+        return None;
+    }
+    let s = disc.sqrt() / a;
+    let t_in = (tc - s).max(ray.t0);
+    let t_out = (tc + s).min(ray.t1);
+    (t_in <= t_out).then_some((t_in, t_out, tc, h2))
+}
+
+/// The span of `ray` inside the box `b`, given `inv`, the reciprocal of its direction (a
+/// side it runs along counts as crossed).
+#[inline]
+fn slab_span(ray: &Ray, inv: Vec3, b: &Aabb) -> Option<(f32, f32)> {
+    let lo = (b.min - ray.origin) * inv;
+    let hi = (b.max - ray.origin) * inv;
+    let t_in = lo.min(hi).max_element().max(ray.t0);
+    let t_out = lo.max(hi).min_element().min(ray.t1);
+    (t_in <= t_out).then_some((t_in, t_out))
+}
+
+/// A metaball group along a ray: the elements whose support the ray crosses, by where it
+/// enters.
+struct MetaAlong<'a> {
+    field: &'a MetaGroupField,
+    ray: Ray,
+    active: Vec<Active>,
+    /// The longest span of one element: elements entered more than this before `t` have left.
+    widest: f32,
+}
+
+impl Drop for MetaAlong<'_> {
+    fn drop(&mut self) {
+        let list = std::mem::take(&mut self.active);
+        ACTIVE.with(|a| a.borrow_mut().push(list));
+    }
+}
+
+impl MetaAlong<'_> {
+    /// The active elements whose span may hold some of `[a, b]`.
+    #[inline]
+    fn reaching(&self, a: f32, b: f32) -> impl Iterator<Item = (&Active, &Prepared)> {
+        let from = self.active.partition_point(|e| e.t_in < a - self.widest);
+        self.active[from..]
+            .iter()
+            .take_while(move |e| e.t_in <= b)
+            .filter(move |e| e.t_out >= a)
+            .map(|e| (e, &self.field.prep[e.index as usize]))
+    }
+}
+
+impl RayField for MetaAlong<'_> {
+    fn value(&self, t: f32) -> f32 {
+        let p = self.ray.at(t);
+        let k = &self.field.kernel;
+        let a2 = self.ray.dir.length_squared();
+        let sum: f32 = self
+            .reaching(t, t)
+            .map(|(a, e)| {
+                if e.kind == MetaKind::Ball {
+                    let d2 = a.h2 + a2 * (t - a.tc) * (t - a.tc);
+                    e.s * k.eval(d2 * e.inv_r2).0
+                } else {
+                    e.contribution(k, p)
+                }
+            })
+            .sum();
+        self.field.threshold - sum
+    }
+    fn range(&self, a: f32, b: f32) -> Interval {
+        let bx = self.ray.segment_box(a, b);
+        let k = &self.field.kernel;
+        let a2 = self.ray.dir.length_squared();
+        let (mut lo, mut hi) = (0.0f32, 0.0f32);
+        for (act, e) in self.reaching(a, b) {
+            let r = if e.kind == MetaKind::Ball {
+                // The nearest and farthest points of the segment from the centre.
+                let near = act.tc.clamp(a, b) - act.tc;
+                let far = if act.tc - a > b - act.tc { a } else { b } - act.tc;
+                let kmax = k.eval((act.h2 + a2 * near * near) * e.inv_r2).0;
+                let kmin = k.eval((act.h2 + a2 * far * far) * e.inv_r2).0;
+                if e.s >= 0.0 {
+                    Interval::new(e.s * kmin, e.s * kmax)
+                } else {
+                    Interval::new(e.s * kmax, e.s * kmin)
+                }
+            } else {
+                e.contribution_range(k, &bx)
+            };
+            lo += r.lo;
+            hi += r.hi;
+        }
+        Interval::new(self.field.threshold - hi, self.field.threshold - lo)
+    }
 }
 
 /// An evaluable metaball group: elements prepared and culled through a uniform grid of their
@@ -690,6 +867,64 @@ fn wyvill_kernel(u: f32) -> f32 {
 impl Field for MetaGroupField {
     fn value(&self, p: Vec3) -> f32 {
         self.threshold - self.density(p)
+    }
+
+    /// The elements whose support box the ray's span crosses, found by walking the culling
+    /// grid's cells along the ray.
+    fn along(&self, ray: &Ray) -> Box<dyn RayField + '_> {
+        let mut active = ACTIVE.with(|a| a.borrow_mut().pop()).unwrap_or_default();
+        active.clear();
+        let inv = ray.dir.recip();
+        let meet = |i: u32, active: &mut Vec<Active>| {
+            let e = &self.prep[i as usize];
+            let span = if e.kind == MetaKind::Ball {
+                sphere_span(ray, e.center, 0.5 * e.support.size().x)
+            } else {
+                slab_span(ray, inv, &e.support).map(|(t_in, t_out)| (t_in, t_out, 0.0, 0.0))
+            };
+            if let Some((t_in, t_out, tc, h2)) = span {
+                active.push(Active {
+                    t_in,
+                    t_out,
+                    index: i,
+                    tc,
+                    h2,
+                });
+            }
+        };
+        match self.grid() {
+            Some(grid) => MET.with(|m| {
+                let mut m = m.borrow_mut();
+                let (count, met) = &mut *m;
+                if met.len() < self.prep.len() {
+                    met.resize(self.prep.len(), 0);
+                }
+                *count = count.wrapping_add(1);
+                if *count == 0 {
+                    met.fill(0);
+                    *count = 1;
+                }
+                let stamp = *count;
+                grid.along(ray, |i| {
+                    if met[i as usize] != stamp {
+                        met[i as usize] = stamp;
+                        meet(i, &mut active);
+                    }
+                });
+            }),
+            None => (0..self.prep.len() as u32).for_each(|i| meet(i, &mut active)),
+        }
+        active.sort_unstable_by(|a, b| a.t_in.total_cmp(&b.t_in).then(a.index.cmp(&b.index)));
+        let widest = active
+            .iter()
+            .map(|e| e.t_out - e.t_in)
+            .fold(0.0f32, f32::max);
+        Box::new(MetaAlong {
+            field: self,
+            ray: *ray,
+            active,
+            widest,
+        })
     }
 
     fn gradient(&self, p: Vec3) -> Vec3 {

@@ -121,6 +121,104 @@ pub trait Field: Send + Sync {
     fn seeds(&self, out: &mut Vec<Vec3>) {
         let _ = out;
     }
+
+    /// A Lipschitz constant of the field, where the field is a distance bound: no value
+    /// changes faster than this per unit of distance, so that the surface is at least
+    /// `value / L` from a point outside (ray casting then steps by that: sphere tracing).
+    /// Signed-distance primitives are 1, CSG over distance bounds the largest of its
+    /// operands'; a metaball group is none (its field is not a distance), and so is anything
+    /// over one.
+    fn lipschitz(&self) -> Option<f32> {
+        None
+    }
+
+    /// The field along one ray, for ray casting. The default asks the field's own
+    /// [`Field::value`] and [`Field::range`] (over each segment's box); a metaball group
+    /// gathers the elements whose support the ray crosses once (its "active" elements, each
+    /// with the span of the ray inside its support), and each value or range along the ray
+    /// visits only those that reach it. CSG and transforms pass the ray on.
+    fn along(&self, ray: &Ray) -> Box<dyn RayField + '_> {
+        Box::new(PointsAlong {
+            field: self,
+            ray: *ray,
+        })
+    }
+}
+
+/// The line `origin + t dir` for `t` in `[t0, t1]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Ray {
+    /// Where `t` is 0.
+    pub origin: Vec3,
+    /// The direction (any length but zero: a transform passes the ray on unnormalised).
+    pub dir: Vec3,
+    /// Where the span starts.
+    pub t0: f32,
+    /// Where it ends.
+    pub t1: f32,
+}
+
+impl Ray {
+    /// The point at `t`.
+    #[inline]
+    pub fn at(&self, t: f32) -> Vec3 {
+        self.origin + self.dir * t
+    }
+
+    /// The box of the segment from `a` to `b`.
+    #[inline]
+    pub fn segment_box(&self, a: f32, b: f32) -> Aabb {
+        let (pa, pb) = (self.at(a), self.at(b));
+        Aabb::new(pa.min(pb), pa.max(pb))
+    }
+
+    /// The parameters, within the span, where the ray is inside `b` (closed), if any.
+    pub fn clip(&self, b: &Aabb) -> Option<(f32, f32)> {
+        let (mut t0, mut t1) = (self.t0, self.t1);
+        for a in 0..3 {
+            let inv = 1.0 / self.dir[a];
+            let (mut lo, mut hi) = (
+                (b.min[a] - self.origin[a]) * inv,
+                (b.max[a] - self.origin[a]) * inv,
+            );
+            if lo > hi {
+                std::mem::swap(&mut lo, &mut hi);
+            }
+            // Parallel to the slab: NaN from an infinite side, or an empty span.
+            if lo.is_nan() || hi.is_nan() || self.dir[a] == 0.0 {
+                if self.origin[a] < b.min[a] || self.origin[a] > b.max[a] {
+                    return None;
+                }
+                continue;
+            }
+            t0 = t0.max(lo);
+            t1 = t1.min(hi);
+        }
+        (t0 <= t1).then_some((t0, t1))
+    }
+}
+
+/// A field along one ray (see [`Field::along`]).
+pub trait RayField {
+    /// The value at the ray's point `t`.
+    fn value(&self, t: f32) -> f32;
+    /// A conservative range of the values over the ray's points from `a` to `b` (`a <= b`).
+    fn range(&self, a: f32, b: f32) -> Interval;
+}
+
+/// A field along a ray through its point methods.
+struct PointsAlong<'a, F: ?Sized> {
+    field: &'a F,
+    ray: Ray,
+}
+
+impl<F: Field + ?Sized> RayField for PointsAlong<'_, F> {
+    fn value(&self, t: f32) -> f32 {
+        self.field.value(self.ray.at(t))
+    }
+    fn range(&self, a: f32, b: f32) -> Interval {
+        self.field.range(&self.ray.segment_box(a, b))
+    }
 }
 
 /// The points `(xs[i], ys[j], zs[k])`, `i` fastest: the nodes of a brick.
@@ -210,6 +308,12 @@ macro_rules! forward_field {
             }
             fn gradients(&self, points: &[Vec3], out: &mut [Vec3]) {
                 (**self).gradients(points, out)
+            }
+            fn along(&self, ray: &Ray) -> Box<dyn RayField + '_> {
+                (**self).along(ray)
+            }
+            fn lipschitz(&self) -> Option<f32> {
+                (**self).lipschitz()
             }
         }
     };

@@ -5,7 +5,7 @@
 //! `h = clamp(1/2 + (b - a) / 2k, 0, 1)`, which lies within `k/4` below `min(a, b)`.
 
 use super::union_index::{MIN_CHILDREN, UnionIndex};
-use super::{Aabb, BoxedField, Field, Interval};
+use super::{Aabb, BoxedField, Field, Interval, Ray, RayField};
 use glam::{Mat3, Quat, Vec3};
 use std::cell::RefCell;
 
@@ -54,6 +54,20 @@ pub enum CsgOp {
 fn smin(a: f32, b: f32, k: f32) -> (f32, f32) {
     let h = (0.5 + 0.5 * (b - a) / k).clamp(0.0, 1.0);
     (b + (a - b) * h - k * h * (1.0 - h), h)
+}
+
+/// The most the polynomial smooth minimum of values in `a` and `b` lies below (or the
+/// maximum above) the plain one: `k h (1 - h)` is `k/4 (1 - (gap/k)²)` where the operands
+/// are `gap` apart, and nothing when they are `k` or more apart.
+#[inline]
+fn smooth_deficit(a: Interval, b: Interval, k: f32) -> f32 {
+    let gap = (a.lo - b.hi).max(b.lo - a.hi).max(0.0);
+    if gap >= k {
+        return 0.0;
+    }
+    let r = gap / k;
+    // Rounded up a little: the range must hold every value.
+    0.25 * k * (1.0 - r * r) * (1.0 + 1e-6)
 }
 
 impl CsgOp {
@@ -116,15 +130,16 @@ impl CsgOp {
             CsgOp::Difference => a.max(b.negated()),
             CsgOp::SmoothUnion(k) => {
                 let m = a.min(b);
-                Interval::new(m.lo - k * 0.25, m.hi)
+                Interval::new(m.lo - smooth_deficit(a, b, k), m.hi)
             }
             CsgOp::SmoothIntersection(k) => {
                 let m = a.max(b);
-                Interval::new(m.lo, m.hi + k * 0.25)
+                Interval::new(m.lo, m.hi + smooth_deficit(a, b, k))
             }
             CsgOp::SmoothDifference(k) => {
-                let m = a.max(b.negated());
-                Interval::new(m.lo, m.hi + k * 0.25)
+                let nb = b.negated();
+                let m = a.max(nb);
+                Interval::new(m.lo, m.hi + smooth_deficit(a, nb, k))
             }
         }
     }
@@ -212,7 +227,71 @@ impl Csg {
     }
 }
 
+/// A child's view along a ray, its values times a factor (a transform's).
+struct Scaled<'a> {
+    inner: Box<dyn RayField + 'a>,
+    factor: f32,
+}
+
+impl RayField for Scaled<'_> {
+    fn value(&self, t: f32) -> f32 {
+        self.inner.value(t) * self.factor
+    }
+    fn range(&self, a: f32, b: f32) -> Interval {
+        self.inner.range(a, b).scale(self.factor)
+    }
+}
+
+/// A CSG node's operands along a ray.
+struct CsgAlong<'a> {
+    op: CsgOp,
+    children: Vec<Box<dyn RayField + 'a>>,
+}
+
+impl RayField for CsgAlong<'_> {
+    fn value(&self, t: f32) -> f32 {
+        let mut cs = self.children.iter();
+        let mut v = cs.next().map_or(f32::INFINITY, |c| c.value(t));
+        for c in cs {
+            v = self.op.value(v, c.value(t));
+        }
+        v
+    }
+    fn range(&self, a: f32, b: f32) -> Interval {
+        let mut cs = self.children.iter();
+        let mut r = cs
+            .next()
+            .map_or(Interval::point(f32::INFINITY), |c| c.range(a, b));
+        for c in cs {
+            r = self.op.range(r, c.range(a, b));
+        }
+        r
+    }
+}
+
 impl Field for Csg {
+    /// The largest of the operands' (a minimum, a maximum or a negation of functions is no
+    /// steeper than the steepest; the polynomial smooth minimum's gradient is a convex
+    /// combination of the operands').
+    fn lipschitz(&self) -> Option<f32> {
+        self.children
+            .iter()
+            .try_fold(0.0f32, |l, c| c.lipschitz().map(|x| l.max(x)))
+    }
+    /// Each operand along the ray, folded as at points; a large union (with its index of
+    /// which children matter where) is asked point by point.
+    fn along(&self, ray: &Ray) -> Box<dyn RayField + '_> {
+        if self.index.is_some() {
+            return Box::new(super::PointsAlong {
+                field: self,
+                ray: *ray,
+            });
+        }
+        Box::new(CsgAlong {
+            op: self.op,
+            children: self.children.iter().map(|c| c.along(ray)).collect(),
+        })
+    }
     fn value(&self, p: Vec3) -> f32 {
         self.with_children(&Aabb::new(p, p), |cs| {
             let mut v = cs.next().map_or(f32::INFINITY, |c| c.value(p));
@@ -415,6 +494,23 @@ impl Field for Transformed {
     }
     fn range(&self, b: &Aabb) -> Interval {
         self.child.range(&self.local_box(b)).scale(self.factor)
+    }
+    /// The child's: a step of `h` in the world is at most `h / smallest scale` in the
+    /// child's frame, and the value is scaled by the smallest scale.
+    fn lipschitz(&self) -> Option<f32> {
+        self.child.lipschitz()
+    }
+    /// The ray in the child's frame, with the same parameters.
+    fn along(&self, ray: &Ray) -> Box<dyn RayField + '_> {
+        let local = Ray {
+            origin: self.to_local(ray.origin),
+            dir: (self.inv_rot * ray.dir) * self.inv_scale,
+            ..*ray
+        };
+        Box::new(Scaled {
+            inner: self.child.along(&local),
+            factor: self.factor,
+        })
     }
     /// A point at distance `d` from these bounds (which hold the moved child's bounds) is
     /// at least `d / largest scale` from the child's bounds in its own frame.

@@ -94,6 +94,13 @@ impl Sdf {
 }
 
 impl Field for Sdf {
+    /// Every primitive is a signed distance: 1 (a plane, the length of its normal).
+    fn lipschitz(&self) -> Option<f32> {
+        match *self {
+            Sdf::Plane { normal, .. } => Some(normal.length()),
+            _ => Some(1.0),
+        }
+    }
     fn value(&self, p: Vec3) -> f32 {
         match *self {
             Sdf::Sphere { radius } => p.length() - radius,

@@ -6,6 +6,10 @@
 //!   under the pixel's footprint (segments over a 32nd of the scene are halved unasked), where
 //!   a change of sign is refined to the crossing by the Illinois variant of regula falsi. A
 //!   surface thinner than a pixel's footprint whose samples never change sign is not drawn.
+//!   Where the field is a distance bound ([`Field::lipschitz`]: SDF primitives and their
+//!   CSG), rays sphere-trace instead: steps of `value / L`, never under half the footprint.
+//!   A metaball group's rays visit only the elements whose support they cross
+//!   ([`Field::along`]).
 //! - **Shading** ([`shade`]): the normal is the field's gradient; Blinn–Phong with a key
 //!   and a fill light (directional, from the camera's upper left and right), shadows from
 //!   the key light by a second ray, an ambient term, on a soft background; colours are mixed
@@ -126,6 +130,9 @@ pub struct RenderOptions {
     pub shadows: bool,
     /// The surface's colour (linear RGB).
     pub color: Vec3,
+    /// Sphere tracing where the field is a distance bound ([`Field::lipschitz`]); off, rays
+    /// always go by value ranges (to compare the two).
+    pub sphere_tracing: bool,
     /// Called now and then from worker threads with `(rows done, rows in all)`.
     pub progress: Option<crate::extract::Progress>,
 }
@@ -139,6 +146,7 @@ impl std::fmt::Debug for RenderOptions {
             .field("camera", &self.camera)
             .field("shadows", &self.shadows)
             .field("color", &self.color)
+            .field("sphere_tracing", &self.sphere_tracing)
             .finish_non_exhaustive()
     }
 }
@@ -152,6 +160,7 @@ impl Default for RenderOptions {
             camera: None,
             shadows: true,
             color: Vec3::new(0.62, 0.66, 0.74),
+            sphere_tracing: true,
             progress: None,
         }
     }
@@ -374,7 +383,7 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
     check(opts)?;
     let (w, h) = (opts.width, opts.height);
     let camera = camera_for(field, opts)?;
-    let tracer = Tracer::new(field, &camera, w.max(h))?;
+    let tracer = Tracer::new(field, &camera, w.max(h), opts.sphere_tracing)?;
     let forward = (camera.target - camera.eye).normalize();
     let right = forward.cross(camera.up).normalize();
     let up = right.cross(forward);

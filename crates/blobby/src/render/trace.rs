@@ -1,7 +1,7 @@
 //! Rays against a field: interval-pruned subdivision front to back, then a bracketed root.
 
 use super::{Camera, RenderError};
-use crate::field::{Aabb, Field};
+use crate::field::{Aabb, Field, Ray, RayField};
 use glam::Vec3;
 
 /// Where a ray meets the surface.
@@ -29,6 +29,8 @@ pub struct Tracer<'a> {
     /// much of the scene the range says nothing, and costs the most (a metaball group
     /// gathers every element).
     coarse: f32,
+    /// The field's Lipschitz constant, where it is a distance bound: rays sphere-trace.
+    lipschitz: Option<f32>,
 }
 
 /// Segments across the clip box's diagonal below which ranges are taken.
@@ -44,9 +46,15 @@ const MAX_SHADOW_SEGMENTS: usize = 2048;
 const MAX_SEGMENTS: usize = 1 << 14;
 
 impl<'a> Tracer<'a> {
-    /// A tracer for images of `side` pixels along their longer side seen by `camera`. Fails
-    /// when the camera is inside the surface.
-    pub fn new(field: &'a dyn Field, camera: &Camera, side: u32) -> Result<Self, RenderError> {
+    /// A tracer for images of `side` pixels along their longer side seen by `camera`, that
+    /// sphere-traces distance bounds when `sphere_tracing` says so. Fails when the camera is
+    /// inside the surface.
+    pub fn new(
+        field: &'a dyn Field,
+        camera: &Camera,
+        side: u32,
+        sphere_tracing: bool,
+    ) -> Result<Self, RenderError> {
         let bounds = field.bounds();
         let clip = if bounds.is_finite() {
             bounds
@@ -84,6 +92,9 @@ impl<'a> Tracer<'a> {
             pixel,
             floor,
             coarse,
+            lipschitz: field
+                .lipschitz()
+                .filter(|l| sphere_tracing && l.is_finite() && *l > 0.0),
         })
     }
 
@@ -97,27 +108,13 @@ impl<'a> Tracer<'a> {
         if self.clip.is_empty() {
             return None;
         }
-        let (mut t0, mut t1) = (0.0f32, f32::INFINITY);
-        for a in 0..3 {
-            let inv = 1.0 / d[a];
-            let (mut lo, mut hi) = (
-                (self.clip.min[a] - o[a]) * inv,
-                (self.clip.max[a] - o[a]) * inv,
-            );
-            if lo > hi {
-                std::mem::swap(&mut lo, &mut hi);
-            }
-            // A ray parallel to a slab and outside it gives NaN or an empty span.
-            if lo.is_nan() || hi.is_nan() {
-                if o[a] < self.clip.min[a] || o[a] > self.clip.max[a] {
-                    return None;
-                }
-                continue;
-            }
-            t0 = t0.max(lo);
-            t1 = t1.min(hi);
-        }
-        (t0 <= t1 && t1.is_finite()).then_some((t0, t1))
+        let ray = Ray {
+            origin: o,
+            dir: d,
+            t0: 0.0,
+            t1: f32::INFINITY,
+        };
+        ray.clip(&self.clip).filter(|(_, t1)| t1.is_finite())
     }
 
     /// The first crossing of the ray from the eye `o` along the unit direction `d`, to the
@@ -149,7 +146,16 @@ impl<'a> Tracer<'a> {
         if t0 > t1 {
             return None;
         }
-        let at = |t: f32| o + d * t;
+        let view = self.field.along(&Ray {
+            origin: o,
+            dir: d,
+            t0,
+            t1,
+        });
+        let view = view.as_ref();
+        if let Some(l) = self.lipschitz {
+            return self.sphere_trace(view, o, d, (t0, t1), l, base, most);
+        }
         let mut stack: Vec<(f32, f32)> = Vec::with_capacity(64);
         stack.push((t0, t1));
         let mut visited = 0;
@@ -158,7 +164,7 @@ impl<'a> Tracer<'a> {
         let mut value = |t: f32| match last {
             Some((lt, v)) if lt == t => v,
             _ => {
-                let v = self.field.value(at(t));
+                let v = view.value(t);
                 last = Some((t, v));
                 v
             }
@@ -174,8 +180,7 @@ impl<'a> Tracer<'a> {
                 stack.push((a, m));
                 continue;
             }
-            let (pa, pb) = (at(a), at(b));
-            let r = self.field.range(&Aabb::new(pa.min(pb), pa.max(pb)));
+            let r = view.range(a, b);
             if r.lo > 0.0 {
                 continue;
             }
@@ -192,7 +197,7 @@ impl<'a> Tracer<'a> {
             }
             let fb = value(b);
             if fb < 0.0 {
-                let t = self.root(o, d, a, b, fa, fb);
+                let t = self.root(view, a, b, fa, fb);
                 return Some(self.hit(o, d, t));
             }
             if b - a > eps {
@@ -205,16 +210,56 @@ impl<'a> Tracer<'a> {
         None
     }
 
+    /// Steps along a distance bound with Lipschitz constant `l`: by `value / l`, which cannot
+    /// pass the surface, and by at least half the precision, so that a ray that grazes the
+    /// surface moves on; a change of sign is refined like the subdivision's.
+    fn sphere_trace(
+        &self,
+        view: &dyn RayField,
+        o: Vec3,
+        d: Vec3,
+        (t0, t1): (f32, f32),
+        l: f32,
+        base: f32,
+        most: usize,
+    ) -> Option<Hit> {
+        let inv_l = 1.0 / l.max(f32::MIN_POSITIVE);
+        let mut t = t0;
+        let mut prev: Option<(f32, f32)> = None;
+        for _ in 0..most {
+            let v = view.value(t);
+            if v.is_nan() {
+                return None;
+            }
+            if v < 0.0 {
+                let t = match prev {
+                    Some((a, fa)) => self.root(view, a, t, fa, v),
+                    None => t,
+                };
+                return Some(self.hit(o, d, t));
+            }
+            if t >= t1 {
+                return None;
+            }
+            prev = Some((t, v));
+            let eps = base + self.footprint(t);
+            t = (t + (v * inv_l).max(0.5 * eps)).min(t1);
+        }
+        None
+    }
+
     /// The crossing between `a` (outside, `fa >= 0`) and `b` (inside, `fb < 0`): the outside
     /// end of the last bracket.
-    fn root(&self, o: Vec3, d: Vec3, mut a: f32, mut b: f32, mut fa: f32, mut fb: f32) -> f32 {
+    fn root(&self, view: &dyn RayField, mut a: f32, mut b: f32, mut fa: f32, mut fb: f32) -> f32 {
         let mut side = 0i8;
+        // A thousandth of the footprint: far below what a pixel shows.
+        let tol = (self.footprint(b) * 1e-3).max(self.floor * 0.01);
         for _ in 0..30 {
             let t = (a * fb - b * fa) / (fb - fa);
-            if !t.is_finite() || b - a <= self.floor * 0.01 {
+            if !t.is_finite() || b - a <= tol || t <= a || t >= b {
                 break;
             }
-            let ft = self.field.value(o + d * t);
+            let ft = view.value(t);
             if ft.is_nan() {
                 break;
             }

@@ -558,6 +558,12 @@ impl Field for WithBounds {
     fn range(&self, b: &Aabb) -> Interval {
         self.inner.range(b)
     }
+    fn along(&self, ray: &crate::field::Ray) -> Box<dyn crate::field::RayField + '_> {
+        self.inner.along(ray)
+    }
+    fn lipschitz(&self) -> Option<f32> {
+        self.inner.lipschitz()
+    }
     /// The bounds given may cut the surface: nothing is known outside them.
     fn outside_lower_bound(&self, _: f32) -> f32 {
         f32::NEG_INFINITY
