@@ -58,17 +58,17 @@ pub enum Command {
     /// Mesh one scene or volume with every method and compare them: time, vertices,
     /// triangles, triangle quality, distance to a fine MC33 reference, validation.
     Compare(CompareArgs),
-    /// Render a scene to a PNG image by casting rays against its field (no mesh): shaded,
-    /// with shadows and antialiasing.
+    /// Render a scene to a PNG image by casting rays against its field (no mesh), or a mesh
+    /// (.ply, .stl, .obj, .glb) by rasterizing it: shaded, with shadows and antialiasing.
     Render(RenderArgs),
 }
 
 /// `blobby render`.
 #[derive(clap::Args, Debug)]
 pub struct RenderArgs {
-    /// Scene file (TOML).
+    /// A scene file (TOML), ray-cast; or a mesh (.ply, .stl, .obj, .glb), rasterized.
     pub scene: PathBuf,
-    /// The image to write (.png).
+    /// The image to write: .png, or .apng for an animated PNG (with --frames).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Image size in pixels, WIDTHxHEIGHT.
@@ -77,26 +77,33 @@ pub struct RenderArgs {
     /// Samples per pixel along each axis (N x N in all; 1 to 16).
     #[arg(long, default_value_t = 2)]
     pub samples: u32,
-    /// The camera's position, X,Y,Z (default: framing the scene from the front, right and
-    /// above).
+    /// The camera's position, X,Y,Z (default: the scene's [camera], else framing the scene
+    /// from the front, right and above).
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, requires = "target")]
     pub eye: Option<[f32; 3]>,
     /// The point the camera looks at, X,Y,Z.
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, requires = "eye")]
     pub target: Option<[f32; 3]>,
-    /// The camera's up direction, X,Y,Z.
-    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, default_value = "0,0,1")]
-    pub up: [f32; 3],
-    /// The vertical field of view in degrees.
-    #[arg(long, default_value_t = 35.0)]
-    pub fov: f32,
+    /// The camera's up direction, X,Y,Z (default: the scene's, else 0,0,1).
+    #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+    pub up: Option<[f32; 3]>,
+    /// The vertical field of view in degrees (default: the scene's, else 35).
+    #[arg(long)]
+    pub fov: Option<f32>,
     /// No shadows.
     #[arg(long)]
     pub no_shadows: bool,
+    /// Draw the mesh's triangle edges over it (meshes only).
+    #[arg(long)]
+    pub wireframe: bool,
     /// A turntable of this many frames, the camera turned about the vertical through its
-    /// target: OUT.png becomes OUT_0000.png, OUT_0001.png, ... (1 to 10000).
+    /// target: OUT.png becomes OUT_0000.png, OUT_0001.png, ..., or OUT.apng one animated
+    /// PNG (1 to 10000).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=10000))]
     pub frames: u32,
+    /// Frames a second of an animated PNG (1 to 1000).
+    #[arg(long, default_value_t = 25, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub fps: u32,
     /// Also write the depth as a 16-bit grey PNG (white nearest, black for no surface).
     #[arg(long)]
     pub depth: Option<PathBuf>,

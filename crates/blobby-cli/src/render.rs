@@ -3,23 +3,54 @@
 use crate::{RenderArgs, bad};
 use anyhow::{Context, Result, anyhow};
 use blobby::Vec3;
-use blobby::render::{Camera, RenderError, RenderOptions, render};
+use blobby::render::{Animation, Camera, Image, RenderError, RenderOptions, render};
+use blobby::scene::CameraSettings;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Checks an image's path before any work: a .png in a folder that exists, not the scene.
-fn check_png(path: &Path, scene: &Path) -> Result<()> {
+/// What the picture is of.
+enum Subject {
+    /// A scene's field, ray-cast.
+    Field(blobby::field::BoxedField),
+    /// A mesh, rasterized.
+    Mesh(blobby::mesh::Mesh),
+}
+
+impl Subject {
+    fn render(&self, opts: &RenderOptions, wireframe: bool) -> Result<Image, RenderError> {
+        match self {
+            Subject::Field(f) => render(f.as_ref(), opts),
+            Subject::Mesh(m) => blobby::render::render_mesh(m, opts, wireframe),
+        }
+    }
+}
+
+/// Whether `path` names an animated PNG.
+fn is_apng(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("apng"))
+}
+
+/// Checks an image's path before any work: a .png (or, where `animated` may be, an .apng) in
+/// a folder that exists, not the input.
+fn check_png(path: &Path, input: &Path, animated: bool) -> Result<()> {
     let is_png = path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("png"));
-    if !is_png {
+    let allowed = is_png || (animated && is_apng(path));
+    if !allowed {
         return Err(bad(anyhow!(
-            "'{}': blobby render writes PNG images; name the output with .png",
-            path.display()
+            "'{}': blobby render writes PNG images; name the output with .png{}",
+            path.display(),
+            if animated {
+                " (or .apng for one animated PNG)"
+            } else {
+                ""
+            }
         )));
     }
     crate::output::check_folder(path)?;
-    crate::output::check_target(path, &[scene])
+    crate::output::check_target(path, &[input])
 }
 
 /// `path`, or for frame `k` of a turntable `STEM_kkkk.png` beside it.
@@ -31,7 +62,7 @@ fn frame_path(path: &Path, k: u32, frames: u32) -> PathBuf {
     path.with_file_name(format!("{stem}_{k:04}.png"))
 }
 
-/// Writes one PNG atomically.
+/// Writes one file atomically.
 fn save(
     path: &Path,
     f: impl FnOnce(&mut dyn std::io::Write) -> Result<(), RenderError>,
@@ -47,29 +78,54 @@ fn save(
     .with_context(|| format!("writing {}", path.display()))
 }
 
-pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
-    for p in [Some(&a.output), a.depth.as_ref(), a.normals.as_ref()]
-        .into_iter()
-        .flatten()
-    {
-        check_png(p, &a.scene)?;
-    }
-    let scene = blobby::scene::load(&a.scene).map_err(bad)?;
-    let field = scene.build().map_err(bad)?;
-    let camera = match (a.eye, a.target) {
+/// The camera the arguments give: `--eye` and `--target`, else the scene's `[camera]`, with
+/// `--up` and `--fov` over either; none frames the subject.
+fn camera_of(a: &RenderArgs, scene: Option<&blobby::scene::Scene>) -> Option<Camera> {
+    let given = match (a.eye, a.target) {
         (Some(eye), Some(target)) => Some(Camera {
             eye: Vec3::from(eye),
             target: Vec3::from(target),
-            up: Vec3::from(a.up),
-            fov_y: a.fov,
+            up: CameraSettings::UP,
+            fov_y: CameraSettings::FOV,
         }),
-        _ => None,
+        _ => scene.and_then(|s| s.camera.as_ref()).map(|c| c.camera()),
+    };
+    given.map(|c| Camera {
+        up: a.up.map_or(c.up, Vec3::from),
+        fov_y: a.fov.unwrap_or(c.fov_y),
+        ..c
+    })
+}
+
+pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
+    check_png(&a.output, &a.scene, true)?;
+    for p in [a.depth.as_ref(), a.normals.as_ref()].into_iter().flatten() {
+        check_png(p, &a.scene, false)?;
+    }
+    let is_mesh = a
+        .scene
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| blobby::io::MeshFormat::from_extension(e).is_some());
+    if a.wireframe && !is_mesh {
+        return Err(bad(anyhow!(
+            "--wireframe draws a mesh's triangles: '{}' is a scene (mesh it first, or render a \
+             .ply, .stl, .obj or .glb)",
+            a.scene.display()
+        )));
+    }
+    let (subject, scene) = if is_mesh {
+        let mesh = blobby::io::read_mesh(&a.scene).map_err(bad)?;
+        (Subject::Mesh(mesh), None)
+    } else {
+        let scene = blobby::scene::load(&a.scene).map_err(bad)?;
+        (Subject::Field(scene.build().map_err(bad)?), Some(scene))
     };
     let opts = RenderOptions {
         width: a.size.0,
         height: a.size.1,
         samples: a.samples,
-        camera,
+        camera: camera_of(a, scene.as_ref()),
         shadows: !a.no_shadows,
         ..Default::default()
     };
@@ -77,48 +133,79 @@ pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
         RenderError::Io(_) => anyhow::Error::new(e),
         e => bad(e),
     };
-    let camera = blobby::render::camera_for(field.as_ref(), &opts).map_err(failed)?;
-    for k in 0..a.frames {
-        let target = frame_path(&a.output, k, a.frames);
+    let camera = match &subject {
+        Subject::Field(f) => blobby::render::camera_for(f.as_ref(), &opts).map_err(failed)?,
+        Subject::Mesh(m) => opts
+            .camera
+            .unwrap_or_else(|| Camera::for_mesh(m, opts.width as f32 / opts.height.max(1) as f32)),
+    };
+    let frame = |k: u32, target: &Path| -> Result<Image> {
         let camera = if k == 0 {
             camera
         } else {
             camera.orbit(std::f32::consts::TAU * k as f32 / a.frames as f32)
         };
-        let opts = RenderOptions {
-            camera: Some(camera),
-            ..opts.clone()
-        };
         let (pb, cb) =
             crate::mesh::progress_in(quiet, format!("rendering {}", target.display()), "rows");
         let opts = RenderOptions {
+            camera: Some(camera),
             progress: cb,
-            ..opts
+            ..opts.clone()
         };
         let t = Instant::now();
-        let image = render(field.as_ref(), &opts);
+        let image = subject.render(&opts, a.wireframe);
         if let Some(pb) = pb {
             pb.finish_and_clear();
         }
         let image = image.map_err(failed)?;
-        let seconds = t.elapsed().as_secs_f64();
-        save(&target, |w| image.write_png(w))?;
+        if !quiet {
+            let hit = image.coverage.iter().filter(|&&c| c > 0.0).count();
+            say!(
+                "{}: {} x {} pixels, {} samples each, in {:.2} s ({hit} pixels on the surface)",
+                target.display(),
+                image.width,
+                image.height,
+                opts.samples * opts.samples,
+                t.elapsed().as_secs_f64()
+            );
+        }
+        Ok(image)
+    };
+    let extras = |image: &Image, k: u32| -> Result<()> {
         if let Some(p) = &a.depth {
             save(&frame_path(p, k, a.frames), |w| image.write_depth_png(w))?;
         }
         if let Some(p) = &a.normals {
             save(&frame_path(p, k, a.frames), |w| image.write_normals_png(w))?;
         }
-        if !quiet {
-            let hit = image.coverage.iter().filter(|&&c| c > 0.0).count();
-            say!(
-                "{}: {} x {} pixels, {} samples each, in {seconds:.2} s ({hit} pixels on the surface)",
-                target.display(),
-                image.width,
-                image.height,
-                opts.samples * opts.samples
-            );
-        }
+        Ok(())
+    };
+    if is_apng(&a.output) {
+        // One file, its frames rendered as it is written; nothing is left if one fails.
+        let mut err = None;
+        let written = save(&a.output, |w| {
+            let mut anim = Animation::new(w, opts.width, opts.height, a.frames, a.fps)?;
+            for k in 0..a.frames {
+                let image = frame(k, &a.output)
+                    .and_then(|image| extras(&image, k).map(|()| image))
+                    .map_err(|e| {
+                        err = Some(e);
+                        RenderError::Input("a frame failed".into())
+                    })?;
+                anim.push(&image.rgb)?;
+            }
+            anim.finish()
+        });
+        return match err {
+            Some(e) => Err(e),
+            None => written,
+        };
+    }
+    for k in 0..a.frames {
+        let target = frame_path(&a.output, k, a.frames);
+        let image = frame(k, &target)?;
+        save(&target, |w| image.write_png(w))?;
+        extras(&image, k)?;
     }
     Ok(())
 }

@@ -1025,3 +1025,88 @@ fn render_writes_a_png_and_refuses_bad_flags() {
         &[".png"],
     );
 }
+
+/// `blobby render` of a mesh (rasterized, with a wireframe), a scene's `[camera]`, and a
+/// turntable as one animated PNG.
+#[test]
+fn render_meshes_scene_cameras_and_animated_pngs() {
+    let d = tmpdir("render-mesh");
+    let scene = examples().join("shapes.toml");
+    let s = scene.to_str().unwrap();
+    let ply = d.join("shapes.ply");
+    let r = blobby(&["mesh", s, "-o", ply.to_str().unwrap(), "--resolution", "48"]);
+    assert_eq!(r.status.code(), Some(0), "{}", stderr(&r));
+    let png = |name: &str| d.join(name).to_str().unwrap().to_string();
+    let small = ["--size", "64x48", "--samples", "1"];
+    let run = |args: &[&str]| {
+        let r = blobby(args);
+        assert_eq!(r.status.code(), Some(0), "{args:?}: {}", stderr(&r));
+    };
+    let (plain, wire) = (png("plain.png"), png("wire.png"));
+    run(&[&["render", ply.to_str().unwrap(), "-o", &plain][..], &small].concat());
+    run(&[
+        &["render", ply.to_str().unwrap(), "-o", &wire, "--wireframe"][..],
+        &small,
+    ]
+    .concat());
+    let (a, b) = (
+        std::fs::read(&plain).unwrap(),
+        std::fs::read(&wire).unwrap(),
+    );
+    assert_eq!(&a[16..24], &[0, 0, 0, 64, 0, 0, 0, 48]);
+    assert_ne!(a, b, "the wireframe changes the picture");
+    // The scene's camera is the one its [camera] table names.
+    let (own, given) = (png("own.png"), png("given.png"));
+    run(&[&["render", s, "-o", &own][..], &small].concat());
+    run(&[
+        &[
+            "render", s, "-o", &given, "--eye", "4.2,-6,4", "--target", "0,0,0.35", "--fov", "30",
+        ][..],
+        &small,
+    ]
+    .concat());
+    assert_eq!(std::fs::read(&own).unwrap(), std::fs::read(&given).unwrap());
+    // A turntable in one animated PNG: its acTL chunk counts the frames.
+    let anim = png("spin.apng");
+    run(&[
+        &["render", s, "-o", &anim, "--frames", "3", "--fps", "10"][..],
+        &small,
+    ]
+    .concat());
+    let bytes = std::fs::read(&anim).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"acTL")
+        .expect("an acTL chunk");
+    assert_eq!(&bytes[at + 4..at + 8], &[0, 0, 0, 3]);
+    assert_eq!(bytes.windows(4).filter(|w| *w == b"fcTL").count(), 3);
+    // Bad input: a wireframe of a scene, an .apng where only .png goes, a broken mesh.
+    let refuse = |args: &[&str], target: &str, needles: &[&str]| {
+        let r = blobby(args);
+        let msg = stderr(&r);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {msg}");
+        for n in needles {
+            assert!(msg.contains(n), "{args:?}: {msg:?} lacks {n:?}");
+        }
+        assert!(!Path::new(target).exists(), "{args:?} left {target}");
+    };
+    let out = png("bad.png");
+    refuse(
+        &["render", s, "-o", &out, "--wireframe"],
+        &out,
+        &["--wireframe", "scene"],
+    );
+    let broken = d.join("broken.ply");
+    std::fs::write(&broken, "ply\nformat ascii 1.0\nelement vertex 1\n").unwrap();
+    refuse(
+        &["render", broken.to_str().unwrap(), "-o", &out],
+        &out,
+        &["broken.ply"],
+    );
+    let depth = png("depth.apng");
+    refuse(
+        &["render", s, "-o", &out, "--depth", &depth],
+        &depth,
+        &[".png"],
+    );
+}

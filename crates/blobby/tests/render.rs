@@ -293,6 +293,16 @@ fn sphere_tracing_and_ranges_agree_on_a_distance_field() {
     let mask = |i: &Image| i.coverage.iter().map(|&c| c > 0.5).collect::<Vec<_>>();
     let score = iou(&mask(&a), &mask(&b));
     assert!(score > 0.995, "intersection over union {score}");
+    let p = psnr(&a, &b);
+    assert!(p > 40.0, "PSNR {p} dB");
+    assert!(a.coverage.iter().filter(|&&c| c > 0.0).count() > 2000);
+}
+
+fn examples() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples")
+}
+
+fn psnr(a: &Image, b: &Image) -> f64 {
     let mse = a
         .rgb
         .iter()
@@ -300,7 +310,125 @@ fn sphere_tracing_and_ranges_agree_on_a_distance_field() {
         .map(|(&x, &y)| (x as f64 - y as f64).powi(2))
         .sum::<f64>()
         / a.rgb.len() as f64;
-    let psnr = 10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10();
-    assert!(psnr > 40.0, "PSNR {psnr} dB");
-    assert!(a.coverage.iter().filter(|&&c| c > 0.0).count() > 2000);
+    10.0 * (255.0f64 * 255.0 / mse.max(1e-12)).log10()
+}
+
+/// Every bundled scene ray-cast and its mesh (at the scene's resolution) rasterized, from the
+/// same camera: the silhouettes agree (intersection over union at least 0.99 at 512 pixels)
+/// and so, roughly, does the shading, shadows included.
+#[test]
+fn ray_cast_scenes_and_their_rasterized_meshes_agree() {
+    use blobby::extract::{ExtractOptions, extract_field};
+    use blobby::render::render_mesh;
+    let mut names: Vec<String> = std::fs::read_dir(examples())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    names.sort();
+    assert!(names.len() >= 6, "{names:?}");
+    for name in &names {
+        let scene = blobby::scene::load(&examples().join(name)).unwrap();
+        let field = scene.build().unwrap();
+        let mesh = extract_field(
+            field.as_ref(),
+            scene.resolution_or_default(),
+            &ExtractOptions::default(),
+        )
+        .unwrap();
+        let mut opts = RenderOptions {
+            width: 512,
+            height: 512,
+            samples: 2,
+            ..Default::default()
+        };
+        opts.camera = Some(blobby::render::camera_for(field.as_ref(), &opts).unwrap());
+        let cast = render(field.as_ref(), &opts).unwrap();
+        let drawn = render_mesh(&mesh, &opts, false).unwrap();
+        let mask = |i: &Image| i.coverage.iter().map(|&c| c > 0.5).collect::<Vec<_>>();
+        let score = iou(&mask(&cast), &mask(&drawn));
+        assert!(score >= 0.99, "{name}: intersection over union {score}");
+        let p = psnr(&cast, &drawn);
+        eprintln!("{name}: intersection over union {score:.4}, PSNR {p:.1} dB");
+        assert!(p > 33.0, "{name}: PSNR {p} dB");
+        assert!(
+            cast.coverage.iter().filter(|&&c| c > 0.0).count() > 5000,
+            "{name}"
+        );
+    }
+}
+
+/// A rasterized sphere mesh: the analytic disc, the same picture with one thread or many, a
+/// wireframe that darkens only near edges, and bad meshes refused.
+#[test]
+fn a_rasterized_sphere_is_the_disc_and_bad_meshes_are_refused() {
+    use blobby::extract::{ExtractOptions, extract_field};
+    use blobby::render::render_mesh;
+    let mesh = extract_field(
+        &Sdf::Sphere { radius: 1.0 },
+        blobby::grid::Resolution::Cells(96),
+        &ExtractOptions::default(),
+    )
+    .unwrap();
+    let side = 512;
+    let opts = RenderOptions {
+        width: side,
+        height: side,
+        samples: 3,
+        camera: Some(looking_at_origin(6.0, 30.0)),
+        ..Default::default()
+    };
+    let image = render_mesh(&mesh, &opts, false).unwrap();
+    let got: Vec<bool> = image.coverage.iter().map(|&c| c > 0.5).collect();
+    let score = iou(&got, &disc(side, 1.0, 6.0, 30.0));
+    assert!(score > 0.99, "intersection over union {score}");
+    let centre = (side / 2 * side + side / 2) as usize;
+    assert!(
+        (image.depth[centre] - 5.0).abs() < 2e-3,
+        "{}",
+        image.depth[centre]
+    );
+    assert!((image.normals[centre] - Vec3::new(0.0, -1.0, 0.0)).length() < 1e-2);
+    let small = RenderOptions {
+        width: 96,
+        height: 80,
+        samples: 2,
+        ..Default::default()
+    };
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| render_mesh(&mesh, &small, true).unwrap());
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| render_mesh(&mesh, &small, true).unwrap());
+    assert_eq!(one, two);
+    let plain = render_mesh(&mesh, &small, false).unwrap();
+    let darker = one
+        .rgb
+        .chunks(3)
+        .zip(plain.rgb.chunks(3))
+        .filter(|(w, p)| {
+            w.iter().map(|&c| c as u32).sum::<u32>() < p.iter().map(|&c| c as u32).sum::<u32>()
+        })
+        .count();
+    let lighter = one
+        .rgb
+        .iter()
+        .zip(&plain.rgb)
+        .filter(|(w, p)| w > p)
+        .count();
+    assert!(darker > 300, "{darker} pixels darkened by the wireframe");
+    assert_eq!(lighter, 0);
+    let mut broken = mesh.clone();
+    broken.triangles.push([0, 1, 1_000_000]);
+    let e = render_mesh(&broken, &small, false).unwrap_err().to_string();
+    assert!(e.contains("triangle") && e.contains("1000000"), "{e}");
+    let mut broken = mesh.clone();
+    broken.positions[3][1] = f32::NAN;
+    let e = render_mesh(&broken, &small, false).unwrap_err().to_string();
+    assert!(e.contains("vertex 3"), "{e}");
 }

@@ -985,3 +985,56 @@ fn regenerate_thousand_balls() {
         .unwrap();
     }
 }
+
+/// `[camera]`: read with its defaults, round trips, and bad cameras are refused where they
+/// are written.
+#[test]
+fn cameras_in_scene_files() {
+    let s = scene::parse(
+        &format!("[camera]\neye = [4, -6, 3]\ntarget = [0, 0, 0.5]\n{BALL}"),
+        "t.toml",
+    )
+    .unwrap();
+    let c = s.camera.unwrap().camera();
+    assert_eq!(c.eye, Vec3::new(4.0, -6.0, 3.0));
+    assert_eq!(c.target, Vec3::new(0.0, 0.0, 0.5));
+    assert_eq!((c.up, c.fov_y), (Vec3::Z, 35.0));
+    let s = scene::parse(
+        &format!(
+            "[camera]\neye = [0, -5, 0]\ntarget = [0, 0, 0]\nup = [1, 0, 0]\nfov = 20\n{BALL}"
+        ),
+        "t.toml",
+    )
+    .unwrap();
+    let c = s.camera.unwrap().camera();
+    assert_eq!((c.up, c.fov_y), (Vec3::X, 20.0));
+    let again = scene::parse(&toml::to_string(&s).unwrap(), "again.toml").unwrap();
+    assert_eq!(again.camera, s.camera);
+    let shapes = example("shapes.toml");
+    assert!(shapes.camera.is_some(), "shapes.toml sets a camera");
+    bad(
+        &format!("[camera]\neye = [0, 0, 1]\ntarget = [0, 0, 1]\n{BALL}"),
+        "3:10",
+        &["target", "eye"],
+    );
+    bad(
+        &format!("[camera]\neye = [0, 0, 5]\ntarget = [0, 0, 0]\n{BALL}"),
+        "1:1",
+        &["up", "along the view"],
+    );
+    bad(
+        &format!("[camera]\neye = [0, -5, 0]\ntarget = [0, 0, 0]\nfov = 180\n{BALL}"),
+        "4:7",
+        &["fov", "179", "180"],
+    );
+    bad(
+        &format!("[camera]\neye = [0, -5, 0]\n{BALL}"),
+        "1:1",
+        &["target"],
+    );
+    bad(
+        &format!("[camera]\neye = [0, -5, 0]\ntarget = [0, 0, 0]\nlens = 50\n{BALL}"),
+        "4:1",
+        &["lens"],
+    );
+}

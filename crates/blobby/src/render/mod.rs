@@ -20,9 +20,11 @@
 //!   frames the part of the field's bounds where the surface may be, from the front, right
 //!   and above (scenes are z-up, as in Blender).
 
+mod raster;
 mod shade;
 mod trace;
 
+pub use raster::{mesh_bounds, render_mesh};
 pub use trace::{Hit, Tracer};
 
 use crate::field::{Aabb, Field};
@@ -94,18 +96,11 @@ impl Camera {
             ..*self
         }
     }
-
-    /// The ray direction (unit) through image point `(x, y)` in pixels of a `w × h` image,
-    /// `(0, 0)` its upper left corner.
-    fn ray(&self, frame: &Frame, x: f32, y: f32) -> Vec3 {
-        let u = (2.0 * x / frame.w - 1.0) * frame.half_x;
-        let v = (1.0 - 2.0 * y / frame.h) * frame.half_y;
-        (frame.forward + frame.right * u + frame.up * v).normalize()
-    }
 }
 
 /// A camera's basis for one image size.
-struct Frame {
+#[derive(Clone, Copy)]
+pub(crate) struct Frame {
     forward: Vec3,
     right: Vec3,
     up: Vec3,
@@ -113,6 +108,24 @@ struct Frame {
     half_y: f32,
     w: f32,
     h: f32,
+}
+
+impl Frame {
+    fn new(camera: &Camera, w: u32, h: u32) -> Frame {
+        let forward = (camera.target - camera.eye).normalize();
+        let right = forward.cross(camera.up).normalize();
+        let up = right.cross(forward);
+        let half_y = (camera.fov_y.to_radians() * 0.5).tan();
+        Frame {
+            forward,
+            right,
+            up,
+            half_x: half_y * w as f32 / h as f32,
+            half_y,
+            w: w as f32,
+            h: h as f32,
+        }
+    }
 }
 
 /// How to render.
@@ -248,6 +261,81 @@ impl Image {
     }
 }
 
+/// An animated PNG (APNG) written a frame at a time: 8-bit sRGB frames of one size, shown
+/// in a loop. Viewers without APNG show the first frame.
+pub struct Animation<'w> {
+    writer: png::Writer<&'w mut dyn Write>,
+    width: u32,
+    height: u32,
+    frames: u32,
+    written: u32,
+}
+
+impl<'w> Animation<'w> {
+    /// Starts an animation of `frames` frames (1 or more) of `width × height` pixels at
+    /// `fps` frames a second (1 to 1000).
+    pub fn new(
+        w: &'w mut dyn Write,
+        width: u32,
+        height: u32,
+        frames: u32,
+        fps: u32,
+    ) -> Result<Self, RenderError> {
+        if frames == 0 || !(1..=1000).contains(&fps) {
+            return Err(RenderError::Input(format!(
+                "an animation of {frames} frames at {fps} frames a second: give at least one \
+                 frame, at 1 to 1000 a second"
+            )));
+        }
+        let mut enc = png::Encoder::new(w, width, height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        enc.set_animated(frames, 0).map_err(png_error)?;
+        enc.set_frame_delay(1, fps as u16).map_err(png_error)?;
+        let writer = enc.write_header().map_err(png_error)?;
+        Ok(Self {
+            writer,
+            width,
+            height,
+            frames,
+            written: 0,
+        })
+    }
+
+    /// Adds the next frame: `3 * width * height` bytes of sRGB, rows from the top.
+    pub fn push(&mut self, rgb: &[u8]) -> Result<(), RenderError> {
+        if self.written == self.frames {
+            return Err(RenderError::Input(format!(
+                "the animation has its {} frames already",
+                self.frames
+            )));
+        }
+        if rgb.len() != 3 * self.width as usize * self.height as usize {
+            return Err(RenderError::Input(format!(
+                "a frame of {} bytes for an animation of {} x {} pixels",
+                rgb.len(),
+                self.width,
+                self.height
+            )));
+        }
+        self.writer.write_image_data(rgb).map_err(png_error)?;
+        self.written += 1;
+        Ok(())
+    }
+
+    /// Ends the file; every frame must have been pushed.
+    pub fn finish(self) -> Result<(), RenderError> {
+        if self.written != self.frames {
+            return Err(RenderError::Input(format!(
+                "the animation has {} of its {} frames",
+                self.written, self.frames
+            )));
+        }
+        self.writer.finish().map_err(png_error)
+    }
+}
+
 fn write_png(
     w: &mut dyn Write,
     width: u32,
@@ -351,6 +439,20 @@ fn surface_bounds(field: &dyn Field, bounds: &Aabb) -> Aabb {
     if out.is_empty() { *bounds } else { out }
 }
 
+/// The camera that frames `bounds` (the surface's) in an image of `aspect`; a look at the
+/// origin from the default direction where they are empty.
+fn default_camera(bounds: &Aabb, aspect: f32) -> Camera {
+    if bounds.is_empty() {
+        return Camera {
+            eye: Vec3::new(0.55, -1.0, 0.45) * 5.0,
+            target: Vec3::ZERO,
+            up: Vec3::Z,
+            fov_y: 35.0,
+        };
+    }
+    Camera::framing(bounds, aspect)
+}
+
 /// The camera `opts` gives, or the one that frames `field`'s surface in an image of
 /// `opts`' size.
 pub fn camera_for(field: &dyn Field, opts: &RenderOptions) -> Result<Camera, RenderError> {
@@ -358,15 +460,10 @@ pub fn camera_for(field: &dyn Field, opts: &RenderOptions) -> Result<Camera, Ren
     let bounds = field.bounds();
     Ok(match opts.camera {
         Some(c) => c,
-        None if bounds.is_finite() && !bounds.is_empty() => {
-            Camera::framing(&surface_bounds(field, &bounds), w as f32 / h as f32)
+        None if bounds.is_empty() => default_camera(&bounds, 1.0),
+        None if bounds.is_finite() => {
+            default_camera(&surface_bounds(field, &bounds), w as f32 / h as f32)
         }
-        None if bounds.is_empty() => Camera {
-            eye: Vec3::new(0.55, -1.0, 0.45) * 5.0,
-            target: Vec3::ZERO,
-            up: Vec3::Z,
-            fov_y: 35.0,
-        },
         None => {
             return Err(RenderError::Input(
                 "the scene is unbounded (an SDF plane, say), so no camera frames it: give one \
@@ -379,26 +476,38 @@ pub fn camera_for(field: &dyn Field, opts: &RenderOptions) -> Result<Camera, Ren
 
 /// Renders `field` (inside negative) as `opts` says.
 pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderError> {
-    use rayon::prelude::*;
     check(opts)?;
     let (w, h) = (opts.width, opts.height);
     let camera = camera_for(field, opts)?;
     let tracer = Tracer::new(field, &camera, w.max(h), opts.sphere_tracing)?;
-    let forward = (camera.target - camera.eye).normalize();
-    let right = forward.cross(camera.up).normalize();
-    let up = right.cross(forward);
-    let half_y = (camera.fov_y.to_radians() * 0.5).tan();
-    let frame = Frame {
-        forward,
-        right,
-        up,
-        half_x: half_y * w as f32 / h as f32,
-        half_y,
-        w: w as f32,
-        h: h as f32,
-    };
+    let frame = Frame::new(&camera, w, h);
     let lights = shade::Lights::new(&frame);
+    let shadowed = |hit: &Hit, d: Vec3| tracer.shadowed(hit, d);
+    Ok(fill_image(w, h, opts, &frame, |_, _, _, _, dir| {
+        let hit = tracer.first_hit(camera.eye, dir)?;
+        let c = shade::surface(&lights, &hit, dir, opts, &shadowed);
+        Some((hit, c))
+    }))
+}
+
+/// The image whose sample `(sx, sy)` of pixel `(x, y)`, seen along the unit direction
+/// `dir`, is what `sample(x, y, sx, sy, dir)` gives (a hit and its colour) or the
+/// background; rows in parallel, reporting progress.
+fn fill_image(
+    w: u32,
+    h: u32,
+    opts: &RenderOptions,
+    frame: &Frame,
+    sample: impl Fn(usize, usize, usize, usize, Vec3) -> Option<(Hit, Vec3)> + Sync,
+) -> Image {
+    use rayon::prelude::*;
     let n = opts.samples;
+    let camera_ray = |x: f32, y: f32| {
+        (frame.forward
+            + frame.right * ((2.0 * x / frame.w - 1.0) * frame.half_x)
+            + frame.up * ((1.0 - 2.0 * y / frame.h) * frame.half_y))
+            .normalize()
+    };
     let mut rgb = vec![0u8; w as usize * h as usize * 3];
     let mut coverage = vec![0.0f32; w as usize * h as usize];
     let mut depth = vec![f32::INFINITY; w as usize * h as usize];
@@ -418,17 +527,16 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
                     for sx in 0..n {
                         let px = x as f32 + (sx as f32 + 0.5) / n as f32;
                         let py = y as f32 + (sy as f32 + 0.5) / n as f32;
-                        let dir = camera.ray(&frame, px, py);
-                        let c = match tracer.first_hit(camera.eye, dir) {
-                            Some(hit) => {
+                        let dir = camera_ray(px, py);
+                        sum += match sample(x, y, sx as usize, sy as usize, dir) {
+                            Some((hit, c)) => {
                                 hits += 1;
                                 t_sum += hit.t;
                                 n_sum += hit.normal;
-                                shade::surface(&tracer, &lights, &hit, dir, opts)
+                                c
                             }
                             None => shade::background(py / h as f32),
                         };
-                        sum += c;
                     }
                 }
                 let c = sum / (n * n) as f32;
@@ -444,12 +552,12 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
                 p(done, h as u64);
             }
         });
-    Ok(Image {
+    Image {
         width: w,
         height: h,
         rgb,
         coverage,
         depth,
         normals,
-    })
+    }
 }

@@ -1,6 +1,6 @@
 //! Blinn–Phong shading in linear light, shadows by a second ray, sRGB out.
 
-use super::trace::{Hit, Tracer};
+use super::trace::Hit;
 use super::{Frame, RenderOptions};
 use glam::Vec3;
 
@@ -40,13 +40,21 @@ impl Lights {
     }
 }
 
-/// The colour (linear) of the surface at `hit`, seen along `dir`.
+impl Lights {
+    /// The unit direction towards the key light (the one that casts shadows).
+    pub(super) fn key_direction(&self) -> Vec3 {
+        self.lights[0].dir
+    }
+}
+
+/// The colour (linear) of the surface at `hit`, seen along `dir`; `shadowed(hit, d)` says
+/// whether the light from the unit direction `d` is blocked there.
 pub(super) fn surface(
-    tracer: &Tracer<'_>,
     lights: &Lights,
     hit: &Hit,
     dir: Vec3,
     opts: &RenderOptions,
+    shadowed: &dyn Fn(&Hit, Vec3) -> bool,
 ) -> Vec3 {
     let n = hit.normal;
     let albedo = opts.color;
@@ -57,7 +65,7 @@ pub(super) fn surface(
         if ndl <= 0.0 {
             continue;
         }
-        if light.shadows && opts.shadows && tracer.shadowed(hit, light.dir) {
+        if light.shadows && opts.shadows && shadowed(hit, light.dir) {
             continue;
         }
         let h = (light.dir - dir).normalize_or_zero();

@@ -175,6 +175,47 @@ fn rotation(owner: &str, key: &str, q: Quat) -> Result<(), Problem> {
     }
 }
 
+fn camera(c: &super::CameraSettings) -> Result<(), Problem> {
+    let at = "camera";
+    finite3(at, "eye", c.eye)?;
+    finite3(at, "target", c.target)?;
+    let view = c.target - c.eye;
+    if view.length() <= 0.0 {
+        return Err(Problem::new(
+            at,
+            "target",
+            "target is the camera's eye: the camera looks nowhere".to_string(),
+        ));
+    }
+    if let Some(up) = c.up {
+        finite3(at, "up", up)?;
+    }
+    let up = c.up.unwrap_or(super::CameraSettings::UP);
+    if view.cross(up).length() <= 1e-6 * view.length() * up.length() {
+        return Err(Problem::new(
+            at,
+            "up",
+            format!(
+                "up [{}, {}, {}] is zero or along the view from eye to target: give a \
+                 direction across it",
+                up.x, up.y, up.z
+            ),
+        ));
+    }
+    if let Some(fov) = c.fov {
+        if !(fov > 0.0 && fov < 179.0) {
+            return Err(Problem::new(
+                at,
+                "fov",
+                format!(
+                    "fov is the vertical field of view in degrees, more than 0 and less than 179, found {fov}"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 fn mesh(m: &MeshSettings) -> Result<(), Problem> {
     let at = "mesh";
     if let Some(n) = m.resolution {
@@ -382,6 +423,9 @@ fn node(at: &str, n: &Node, names: &HashMap<&str, usize>) -> Result<(), Problem>
 /// Checks every value of `s`.
 pub(super) fn validate(s: &Scene) -> Result<(), Problem> {
     mesh(&s.mesh)?;
+    if let Some(c) = &s.camera {
+        camera(c)?;
+    }
     if s.groups.is_empty() && s.shapes.is_empty() {
         return Err(Problem::new(
             "",

@@ -149,6 +149,9 @@ pub struct Scene {
     /// Top-level shapes (`[[shape]]`), in file order.
     #[serde(default, rename = "shape", skip_serializing_if = "Vec::is_empty")]
     pub shapes: Vec<Node>,
+    /// The camera of `blobby render` (`[camera]`); none frames the scene.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraSettings>,
     /// The name errors refer to: the file's path for [`load`], the name given to [`parse`].
     #[serde(skip)]
     pub source: String,
@@ -172,6 +175,39 @@ pub struct MeshSettings {
 impl MeshSettings {
     fn is_empty(&self) -> bool {
         *self == MeshSettings::default()
+    }
+}
+
+/// The `[camera]` table: a pinhole camera for pictures of the scene.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSettings {
+    /// Where the camera is.
+    pub eye: Vec3,
+    /// The point at the picture's centre.
+    pub target: Vec3,
+    /// Which way is up (default z, as in Blender); need not be square to the view.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub up: Option<Vec3>,
+    /// The vertical field of view in degrees, more than 0 and less than 179 (default 35).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fov: Option<f32>,
+}
+
+impl CameraSettings {
+    /// The default up direction.
+    pub const UP: Vec3 = Vec3::Z;
+    /// The default vertical field of view, in degrees.
+    pub const FOV: f32 = 35.0;
+
+    /// The camera, defaults filled in.
+    pub fn camera(&self) -> crate::render::Camera {
+        crate::render::Camera {
+            eye: self.eye,
+            target: self.target,
+            up: self.up.unwrap_or(Self::UP),
+            fov_y: self.fov.unwrap_or(Self::FOV),
+        }
     }
 }
 

@@ -12,7 +12,8 @@
 
 use super::build::{self, Problem, article, fmt_num, not_finite};
 use super::document::{self, Item, Table, Value};
-use super::{Bounds, Element, ElementType, Group, KernelSpec, MeshSettings, Node, Scene};
+use super::{Bounds, CameraSettings, Element, ElementType, Group, KernelSpec, MeshSettings};
+use super::{Node, Scene};
 use super::{SceneError, Shape};
 use glam::{Quat, Vec3};
 use std::collections::HashMap;
@@ -47,6 +48,7 @@ type List<'t> = Spanned<&'t [Item]>;
 
 struct RawScene<'t> {
     mesh: Option<Spanned<RawMesh>>,
+    camera: Option<Spanned<RawCamera>>,
     group: Option<List<'t>>,
     shape: Option<List<'t>>,
 }
@@ -55,6 +57,13 @@ struct RawMesh {
     resolution: Option<Num>,
     cell_size: Option<Num>,
     bounds: Option<Spanned<RawBounds>>,
+}
+
+struct RawCamera {
+    eye: Arr3,
+    target: Arr3,
+    up: Option<Arr3>,
+    fov: Option<Num>,
 }
 
 struct RawBounds {
@@ -112,7 +121,8 @@ enum NumOr3 {
 }
 
 /// The keys each table of the schema may have.
-const SCENE_KEYS: &[&str] = &["mesh", "group", "shape"];
+const SCENE_KEYS: &[&str] = &["mesh", "camera", "group", "shape"];
+const CAMERA_KEYS: &[&str] = &["eye", "target", "up", "fov"];
 const MESH_KEYS: &[&str] = &["resolution", "cell_size", "bounds"];
 const BOUNDS_KEYS: &[&str] = &["min", "max"];
 const GROUP_KEYS: &[&str] = &[
@@ -361,8 +371,24 @@ fn read_scene<'t>(src: Src<'t>, root: &'t Item) -> Result<RawScene<'t>, SceneErr
         }
         None => None,
     };
+    let camera = match f.get("camera") {
+        Some(item) => {
+            let c = src.fields("camera", item, CAMERA_KEYS)?;
+            Some(Spanned::new(
+                c.span.clone(),
+                RawCamera {
+                    eye: c.arr("eye")?.ok_or_else(|| c.missing("eye"))?,
+                    target: c.arr("target")?.ok_or_else(|| c.missing("target"))?,
+                    up: c.arr("up")?,
+                    fov: c.num("fov")?,
+                },
+            ))
+        }
+        None => None,
+    };
     Ok(RawScene {
         mesh,
+        camera,
         group: f.list("group")?,
         shape: f.list("shape")?,
     })
@@ -731,10 +757,31 @@ impl<'a> Cx<'a> {
             let n = Spanned::new(item.span.range(), read_node(self.src, "shape", item)?);
             shapes.push(self.node(format!("shape[{i}]"), &n)?);
         }
+        let camera = match &r.camera {
+            Some(c) => {
+                let at = "camera";
+                self.rec(|| at.to_string(), c.span());
+                let c = c.get_ref();
+                Some(CameraSettings {
+                    eye: self.vec3(at, "eye", &c.eye)?,
+                    target: self.vec3(at, "target", &c.target)?,
+                    up: match &c.up {
+                        Some(u) => Some(self.vec3(at, "up", u)?),
+                        None => None,
+                    },
+                    fov: match &c.fov {
+                        Some(v) => Some(self.num(at, "fov", v)?),
+                        None => None,
+                    },
+                })
+            }
+            None => None,
+        };
         Ok(Scene {
             mesh,
             groups,
             shapes,
+            camera,
             source: String::new(),
         })
     }
