@@ -11,6 +11,7 @@ macro_rules! say {
 }
 
 mod compare;
+mod flat;
 mod info;
 mod mesh;
 mod output;
@@ -61,6 +62,49 @@ pub enum Command {
     /// Render a scene to a PNG image by casting rays against its field (no mesh), or a mesh
     /// (.ply, .stl, .obj, .glb) by rasterizing it: shaded, with shadows and antialiasing.
     Render(RenderArgs),
+    /// Contour a 2D scene (circles, capsules, boxes) by marching squares: an SVG of filled
+    /// regions and lines, or a PNG of the field shaded with its contour drawn.
+    Contour(ContourArgs),
+    /// Circles bouncing in a box, their field shaded per pixel and its contour drawn: an
+    /// animated PNG or numbered PNG frames, and the frame rate.
+    Animate(AnimateArgs),
+}
+
+/// `blobby contour`.
+#[derive(clap::Args, Debug)]
+pub struct ContourArgs {
+    /// A 2D scene file (TOML; see docs/scene-format.md, "2D scenes").
+    pub scene: PathBuf,
+    /// The picture to write: .svg or .png.
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Cells along the view's longer side (pixels of a PNG; default: the scene's, else 512).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=16384))]
+    pub resolution: Option<u32>,
+}
+
+/// `blobby animate`.
+#[derive(clap::Args, Debug)]
+pub struct AnimateArgs {
+    /// The animation to write: OUT.apng (one animated PNG) or OUT.png (numbered frames
+    /// OUT_0000.png, ...); none times the frames only.
+    #[arg(short, long)]
+    pub output: Option<PathBuf>,
+    /// Circles (1 to 100000).
+    #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub circles: u32,
+    /// Picture size in pixels, WIDTHxHEIGHT.
+    #[arg(long, default_value = "700x500", value_parser = parse_size2)]
+    pub size: (u32, u32),
+    /// Frames (1 to 100000).
+    #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub frames: u32,
+    /// Frames a second: the simulation's step and the animated PNG's rate (1 to 1000).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u32).range(1..=1000))]
+    pub fps: u32,
+    /// The seed of the circles' places and speeds.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// `blobby render`.
@@ -540,5 +584,7 @@ pub fn run(cli: &Cli) -> Result<()> {
         Command::Info(a) => info::info_command(a),
         Command::Compare(a) => compare::compare_command(a),
         Command::Render(a) => render::render_command(a, cli.quiet),
+        Command::Contour(a) => flat::contour_command(a, cli.quiet),
+        Command::Animate(a) => flat::animate_command(a, cli.quiet),
     })
 }

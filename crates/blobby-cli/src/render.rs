@@ -54,7 +54,7 @@ fn check_png(path: &Path, input: &Path, animated: bool) -> Result<()> {
 }
 
 /// `path`, or for frame `k` of a turntable `STEM_kkkk.png` beside it.
-fn frame_path(path: &Path, k: u32, frames: u32) -> PathBuf {
+pub(crate) fn frame_path(path: &Path, k: u32, frames: u32) -> PathBuf {
     if frames == 1 {
         return path.to_owned();
     }
@@ -63,7 +63,7 @@ fn frame_path(path: &Path, k: u32, frames: u32) -> PathBuf {
 }
 
 /// Writes one file atomically.
-fn save(
+pub(crate) fn save(
     path: &Path,
     f: impl FnOnce(&mut dyn std::io::Write) -> Result<(), RenderError>,
 ) -> Result<()> {

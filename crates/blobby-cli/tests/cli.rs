@@ -1110,3 +1110,91 @@ fn render_meshes_scene_cameras_and_animated_pngs() {
         &[".png"],
     );
 }
+
+/// `blobby contour` (SVG and PNG) and `blobby animate` (one animated PNG, numbered frames,
+/// the frame rate), and their bad input.
+#[test]
+fn contour_and_animate() {
+    let d = tmpdir("flat");
+    let scene = examples().join("2d/shapes.toml");
+    let s = scene.to_str().unwrap();
+    let path = |name: &str| d.join(name).to_str().unwrap().to_string();
+    let ok = |args: &[&str]| {
+        let r = blobby(args);
+        assert_eq!(r.status.code(), Some(0), "{args:?}: {}", stderr(&r));
+        stderr(&r)
+    };
+    let svg = path("shapes.svg");
+    let said = ok(&["contour", s, "-o", &svg, "--resolution", "200"]);
+    assert!(said.contains("3 contours (3 closed)"), "{said}");
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"));
+    assert_eq!(
+        text.matches(" Z").count(),
+        6,
+        "three closed loops, filled and stroked"
+    );
+    let png = path("shapes.png");
+    ok(&["contour", s, "-o", &png, "--resolution", "200"]);
+    let bytes = std::fs::read(&png).unwrap();
+    // 200 cells along the longer side of an 8 x 6 view.
+    assert_eq!(&bytes[16..24], &[0, 0, 0, 200, 0, 0, 0, 150]);
+    let anim = path("bounce.apng");
+    let said = ok(&[
+        "animate",
+        "-o",
+        &anim,
+        "--frames",
+        "5",
+        "--size",
+        "140x100",
+        "--circles",
+        "8",
+    ]);
+    assert!(said.contains("frames a second"), "{said}");
+    let bytes = std::fs::read(&anim).unwrap();
+    let at = bytes
+        .windows(4)
+        .position(|w| w == b"acTL")
+        .expect("an acTL chunk");
+    assert_eq!(&bytes[at + 4..at + 8], &[0, 0, 0, 5]);
+    // The same frames every time.
+    let again = path("again.apng");
+    ok(&[
+        "animate",
+        "-o",
+        &again,
+        "--frames",
+        "5",
+        "--size",
+        "140x100",
+        "--circles",
+        "8",
+    ]);
+    assert_eq!(bytes, std::fs::read(&again).unwrap());
+    let frames = path("f.png");
+    ok(&[
+        "animate", "-o", &frames, "--frames", "2", "--size", "40x30", "-q",
+    ]);
+    assert!(d.join("f_0000.png").exists() && d.join("f_0001.png").exists());
+    let refuse = |args: &[&str], target: &str, needle: &str| {
+        let r = blobby(args);
+        assert_eq!(r.status.code(), Some(2), "{args:?}: {}", stderr(&r));
+        assert!(stderr(&r).contains(needle), "{args:?}: {}", stderr(&r));
+        assert!(!Path::new(target).exists(), "{args:?} left {target}");
+    };
+    let out = path("bad.pdf");
+    refuse(&["contour", s, "-o", &out], &out, ".svg or .png");
+    let three_d = examples().join("blobs.toml");
+    let out = path("bad.svg");
+    refuse(
+        &["contour", three_d.to_str().unwrap(), "-o", &out],
+        &out,
+        "blobs.toml",
+    );
+    let out = path("bad.apng");
+    refuse(&["animate", "-o", &out, "--size", "0x10"], &out, "0 x 10");
+    refuse(&["animate", "-o", &out, "--circles", "0"], &out, "circles");
+    let out = path("bad.gif");
+    refuse(&["animate", "-o", &out], &out, ".apng");
+}

@@ -121,5 +121,54 @@ fn dense(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, metaballs, dense);
+/// The 2D animation of issue 23: 40 circles bouncing at 700 x 500, one value a pixel: the
+/// field, its contours, the shading, and a whole frame (the three), at one and two threads.
+fn bouncing(c: &mut Criterion) {
+    use blobby::extract::marching_squares;
+    use blobby::flat::{Grid2, Picture, Style, bounce};
+    use blobby::glam::Vec2;
+    let (w, h) = (700usize, 500usize);
+    let (min, max) = (Vec2::ZERO, Vec2::new(w as f32, h as f32));
+    let mut sim = bounce(40, min, max, 1);
+    for _ in 0..30 {
+        sim.step(1.0 / 30.0);
+    }
+    let g = sim.group();
+    let grid = Grid2::pixels(min, max, w, h);
+    let mut values = vec![0.0f32; w * h];
+    let mut picture = Picture::new(w, h, 0.5, &Style::default());
+    let mut group = c.benchmark_group("bouncing_40_700x500");
+    group
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(3))
+        .warm_up_time(Duration::from_secs(1));
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        group.bench_function(format!("{threads}thread/field"), |b| {
+            b.iter(|| pool.install(|| g.values_on_grid(&grid, &mut values)))
+        });
+        group.bench_function(format!("{threads}thread/contours"), |b| {
+            b.iter(|| marching_squares(&values, w, h, [0.0, 0.0], [1.0, 1.0]))
+        });
+        group.bench_function(format!("{threads}thread/shade"), |b| {
+            b.iter(|| pool.install(|| picture.shade(&values)))
+        });
+        group.bench_function(format!("{threads}thread/frame"), |b| {
+            b.iter(|| {
+                pool.install(|| {
+                    g.values_on_grid(&grid, &mut values);
+                    let c = marching_squares(&values, w, h, [0.0, 0.0], [1.0, 1.0]);
+                    picture.shade(&values);
+                    picture.draw_contours(&c);
+                })
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, metaballs, dense, bouncing);
 criterion_main!(benches);

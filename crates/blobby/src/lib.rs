@@ -27,6 +27,7 @@
 pub mod extract;
 pub mod field;
 pub mod filter;
+pub mod flat;
 pub mod grid;
 #[allow(unsafe_code)]
 mod hw;

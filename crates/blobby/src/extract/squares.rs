@@ -82,79 +82,147 @@ pub fn marching_squares(
     if nx < 2 || ny < 2 || values.len() < nx.saturating_mul(ny) {
         return out;
     }
-    let v = |i: usize, j: usize| values[i + nx * j];
     let inside = |x: f32| x < 0.0;
-    // The vertex of each crossed edge: x edges (i, j)-(i+1, j), then y edges (i, j)-(i, j+1).
-    let mut x_edge = vec![NONE; (nx - 1) * ny];
-    let mut y_edge = vec![NONE; nx * (ny - 1)];
     let at = |a: f32, b: f32| {
         let t = (a as f64 / (a as f64 - b as f64)) as f32;
         t.clamp(0.0, 1.0)
     };
-    for j in 0..ny {
-        for i in 0..nx {
-            if i + 1 < nx && inside(v(i, j)) != inside(v(i + 1, j)) {
-                let t = at(v(i, j), v(i + 1, j));
-                x_edge[i + (nx - 1) * j] = out.points.len() as u32;
+    // Each row of nodes as a bit mask of its inside nodes; a row's crossed x edges, the
+    // crossed y edges between two rows and the cells that hold a crossing are then a few
+    // word operations, and only those are visited. Vertices are made a row at a time (the x
+    // edges of the row of nodes above a row of cells, the y edges between its two rows), and
+    // three rows of vertex indices are kept (an entry is read only where its edge crosses).
+    let words = nx.div_ceil(64);
+    let mask_of = |j: usize, m: &mut Vec<u64>| {
+        m.clear();
+        for chunk in values[nx * j..nx * (j + 1)].chunks(64) {
+            let mut bits = 0u64;
+            for (k, &x) in chunk.iter().enumerate() {
+                bits |= (inside(x) as u64) << k;
+            }
+            m.push(bits);
+        }
+    };
+    // Bits `i` where `i + 1 < nx` and `m[i] != m[i + 1]`.
+    let x_crossings = |m: &[u64], out: &mut Vec<u64>| {
+        out.clear();
+        for w in 0..words {
+            let shifted = (m[w] >> 1) | m.get(w + 1).map_or(0, |&n| n << 63);
+            out.push(m[w] ^ shifted);
+        }
+        let last = nx - 1;
+        // Clear bits from `last` on.
+        let (lw, lb) = (last / 64, last % 64);
+        out[lw] &= (1u64 << lb) - 1;
+        for x in &mut out[lw + 1..] {
+            *x = 0;
+        }
+    };
+    let bits = |w: usize, mut b: u64, f: &mut dyn FnMut(usize)| {
+        while b != 0 {
+            let k = b.trailing_zeros() as usize;
+            b &= b - 1;
+            f(64 * w + k);
+        }
+    };
+    let x_row = |j: usize, xc: &[u64], row: &mut Vec<u32>, out: &mut Contours| {
+        row.resize(nx, NONE);
+        let r = &values[nx * j..nx * (j + 1)];
+        for w in 0..words {
+            bits(w, xc[w], &mut |i| {
+                let t = at(r[i], r[i + 1]);
+                row[i] = out.points.len() as u32;
                 out.points.push([
                     origin[0] + (i as f32 + t) * spacing[0],
                     origin[1] + j as f32 * spacing[1],
                 ]);
-            }
-            if j + 1 < ny && inside(v(i, j)) != inside(v(i, j + 1)) {
-                let t = at(v(i, j), v(i, j + 1));
-                y_edge[i + nx * j] = out.points.len() as u32;
+            });
+        }
+    };
+    let (mut m0, mut m1) = (Vec::with_capacity(words), Vec::with_capacity(words));
+    let (mut xc0, mut xc1, mut yc) = (Vec::new(), Vec::new(), vec![0u64; words]);
+    let mut below = Vec::with_capacity(nx);
+    let mut above = Vec::with_capacity(nx);
+    let mut up = vec![NONE; nx];
+    mask_of(0, &mut m0);
+    x_crossings(&m0, &mut xc0);
+    x_row(0, &xc0, &mut below, &mut out);
+    let mut next: Vec<u32> = Vec::new();
+    let mut has_prev: Vec<bool> = Vec::new();
+    for j in 0..ny - 1 {
+        mask_of(j + 1, &mut m1);
+        x_crossings(&m1, &mut xc1);
+        x_row(j + 1, &xc1, &mut above, &mut out);
+        let (r0, r1) = (
+            &values[nx * j..nx * (j + 1)],
+            &values[nx * (j + 1)..nx * (j + 2)],
+        );
+        for w in 0..words {
+            yc[w] = m0[w] ^ m1[w];
+            bits(w, yc[w], &mut |i| {
+                let t = at(r0[i], r1[i]);
+                up[i] = out.points.len() as u32;
                 out.points.push([
                     origin[0] + i as f32 * spacing[0],
                     origin[1] + (j as f32 + t) * spacing[1],
                 ]);
-            }
+            });
         }
-    }
-    let mut next = vec![NONE; out.points.len()];
-    let mut has_prev = vec![false; out.points.len()];
-    for j in 0..ny - 1 {
-        for i in 0..nx - 1 {
-            // Corners counter-clockwise from the lower left; edge k runs from corner k to k + 1.
-            let c = [v(i, j), v(i + 1, j), v(i + 1, j + 1), v(i, j + 1)];
-            let ins = c.map(inside);
-            let edge = [
-                x_edge[i + (nx - 1) * j],
-                y_edge[i + 1 + nx * j],
-                x_edge[i + (nx - 1) * (j + 1)],
-                y_edge[i + nx * j],
-            ];
-            let leaves = |k: usize| ins[k] && !ins[(k + 1) % 4];
-            let enters = |k: usize| !ins[k] && ins[(k + 1) % 4];
-            let saddle = ins[0] == ins[2] && ins[1] == ins[3] && ins[0] != ins[1];
-            let mut link = |a: usize, b: usize| {
-                let (p, q) = (edge[a], edge[b]);
-                next[p as usize] = q;
-                has_prev[q as usize] = true;
-            };
-            if saddle {
-                // The bilinear interpolant at its saddle point.
-                let den = c[0] + c[2] - c[1] - c[3];
-                let mid = if den != 0.0 {
-                    (c[0] * c[2] - c[1] * c[3]) / den
+        next.resize(out.points.len(), NONE);
+        has_prev.resize(out.points.len(), false);
+        for w in 0..words {
+            // Cells with a crossed side: below, above, left (y edge i) or right (y edge i + 1).
+            let right = (yc[w] >> 1) | yc.get(w + 1).map_or(0, |&n| n << 63);
+            let mut cells = xc0[w] | xc1[w] | yc[w] | right;
+            if w == words - 1 {
+                let last = (nx - 1) - 64 * w;
+                cells &= if last >= 64 {
+                    u64::MAX
                 } else {
-                    0.25 * (c[0] + c[1] + c[2] + c[3])
+                    (1u64 << last) - 1
                 };
-                // Joined: the inside crosses the cell along its diagonal, so a segment runs
-                // from each leaving edge to the entering edge after it; apart, to the one
-                // before it (around its own corner).
-                let joined = inside(mid);
-                for k in (0..4).filter(|&k| leaves(k)) {
-                    let to = if joined { (k + 1) % 4 } else { (k + 3) % 4 };
-                    debug_assert!(enters(to));
-                    link(k, to);
-                }
-            } else if let (Some(a), Some(b)) =
-                ((0..4).find(|&k| leaves(k)), (0..4).find(|&k| enters(k)))
-            {
-                link(a, b);
             }
+            bits(w, cells, &mut |i| {
+                // Corners counter-clockwise from the lower left; edge k runs from corner k to
+                // k + 1.
+                let c = [r0[i], r0[i + 1], r1[i + 1], r1[i]];
+                let ins = c.map(inside);
+                let edge = [below[i], up[i + 1], above[i], up[i]];
+                let leaves = |k: usize| ins[k] && !ins[(k + 1) % 4];
+                let enters = |k: usize| !ins[k] && ins[(k + 1) % 4];
+                let saddle = ins[0] == ins[2] && ins[1] == ins[3] && ins[0] != ins[1];
+                let mut link = |a: usize, b: usize| {
+                    let (p, q) = (edge[a], edge[b]);
+                    next[p as usize] = q;
+                    has_prev[q as usize] = true;
+                };
+                if saddle {
+                    // The bilinear interpolant at its saddle point.
+                    let den = c[0] + c[2] - c[1] - c[3];
+                    let mid = if den != 0.0 {
+                        (c[0] * c[2] - c[1] * c[3]) / den
+                    } else {
+                        0.25 * (c[0] + c[1] + c[2] + c[3])
+                    };
+                    // Joined: the inside crosses the cell along its diagonal, so a segment
+                    // runs from each leaving edge to the entering edge after it; apart, to
+                    // the one before it (around its own corner).
+                    let joined = inside(mid);
+                    for k in (0..4).filter(|&k| leaves(k)) {
+                        let to = if joined { (k + 1) % 4 } else { (k + 3) % 4 };
+                        debug_assert!(enters(to));
+                        link(k, to);
+                    }
+                } else if let (Some(a), Some(b)) =
+                    ((0..4).find(|&k| leaves(k)), (0..4).find(|&k| enters(k)))
+                {
+                    link(a, b);
+                }
+            });
         }
+        std::mem::swap(&mut below, &mut above);
+        std::mem::swap(&mut m0, &mut m1);
+        std::mem::swap(&mut xc0, &mut xc1);
     }
     // Open lines first, from the vertices nothing leads to; then the loops.
     let mut seen = vec![false; next.len()];

@@ -27,6 +27,8 @@ mod trace;
 pub use raster::{mesh_bounds, render_mesh};
 pub use trace::{Hit, Tracer};
 
+pub(crate) use shade::to_srgb8;
+
 use crate::field::{Aabb, Field};
 use glam::Vec3;
 use std::io::Write;
@@ -299,6 +301,22 @@ impl<'w> Animation<'w> {
             width,
             height,
             frames,
+            written: 0,
+        })
+    }
+
+    /// A PNG of one still frame (not animated), to [`Animation::push`] once.
+    pub fn still(w: &'w mut dyn Write, width: u32, height: u32) -> Result<Self, RenderError> {
+        let mut enc = png::Encoder::new(w, width, height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        let writer = enc.write_header().map_err(png_error)?;
+        Ok(Self {
+            writer,
+            width,
+            height,
+            frames: 1,
             written: 0,
         })
     }

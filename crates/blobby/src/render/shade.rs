@@ -83,7 +83,7 @@ pub(super) fn background(y: f32) -> Vec3 {
 }
 
 /// A linear colour as 8-bit sRGB.
-pub(super) fn to_srgb8(c: Vec3) -> [u8; 3] {
+pub(crate) fn to_srgb8(c: Vec3) -> [u8; 3] {
     let encode = |x: f32| {
         let x = if x.is_nan() { 0.0 } else { x.clamp(0.0, 1.0) };
         let s = if x <= 0.003_130_8 {

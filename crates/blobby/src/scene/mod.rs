@@ -616,6 +616,12 @@ mod wxyz {
 /// The file's size is checked against the memory budget first: parsing TOML takes about
 /// [`TOML_MEMORY_FACTOR`] times the text (large element lists belong in an `element_file`).
 pub fn load(path: &Path) -> Result<Scene, SceneError> {
+    let text = read_text(path)?;
+    raw::parse(&text, &path.display().to_string(), Some(path))
+}
+
+/// The text of a scene file, its size checked against the memory budget first.
+fn read_text(path: &Path) -> Result<String, SceneError> {
     use std::io::Read;
     let read_err = |source| SceneError::Read {
         path: path.to_path_buf(),
@@ -626,7 +632,19 @@ pub fn load(path: &Path) -> Result<Scene, SceneError> {
     check_text_size(len, &path.display().to_string())?;
     let mut text = String::new();
     file.read_to_string(&mut text).map_err(read_err)?;
-    raw::parse(&text, &path.display().to_string(), Some(path))
+    Ok(text)
+}
+
+/// Reads a 2D scene file (circles, capsules and boxes; see docs/scene-format.md, "2D
+/// scenes").
+pub fn load_2d(path: &Path) -> Result<crate::flat::Scene2, SceneError> {
+    let text = read_text(path)?;
+    raw::flat::parse(&text, &path.display().to_string())
+}
+
+/// Parses a 2D scene from text; `name` is what errors call it.
+pub fn parse_2d(text: &str, name: &str) -> Result<crate::flat::Scene2, SceneError> {
+    raw::flat::parse(text, name)
 }
 
 /// Memory that reading a scene may take at its peak, in multiples of its text (the text, its

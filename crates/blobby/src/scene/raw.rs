@@ -12,6 +12,8 @@
 
 use super::build::{self, Problem, article, fmt_num, not_finite};
 use super::document::{self, Item, Table, Value};
+
+pub(super) mod flat;
 use super::{Bounds, CameraSettings, Element, ElementType, Group, KernelSpec, MeshSettings};
 use super::{Node, Scene};
 use super::{SceneError, Shape};
