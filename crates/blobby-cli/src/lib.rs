@@ -111,7 +111,27 @@ pub struct AnimateArgs {
 #[derive(clap::Args, Debug)]
 pub struct RenderArgs {
     /// A scene file (TOML), ray-cast; or a mesh (.ply, .stl, .obj, .glb), rasterized.
-    pub scene: PathBuf,
+    #[arg(required_unless_present = "volume", conflicts_with = "volume")]
+    pub scene: Option<PathBuf>,
+    /// A scan (NRRD, NIfTI, DICOM folder, VTK, NumPy...) by direct volume rendering, or its
+    /// isosurface ray-cast with --iso; placed in the scan's world frame.
+    #[arg(long)]
+    pub volume: Option<PathBuf>,
+    /// Ray-cast the scan's isosurface at this value (inside above it, as meshing takes it).
+    #[arg(
+        long,
+        requires = "volume",
+        allow_hyphen_values = true,
+        conflicts_with = "mip"
+    )]
+    pub iso: Option<f32>,
+    /// The transfer function of a volume rendering: ct-bone, ct-skin, mri, or a file of
+    /// 'value r g b opacity' lines (default: ct-bone for a CT in Hounsfield units, else mri).
+    #[arg(long, requires = "volume")]
+    pub transfer: Option<String>,
+    /// A maximum intensity projection of the scan instead.
+    #[arg(long, requires = "volume", conflicts_with = "transfer")]
+    pub mip: bool,
     /// The image to write: .png, or .apng for an animated PNG (with --frames).
     #[arg(short, long)]
     pub output: PathBuf,

@@ -3,26 +3,72 @@
 use crate::{RenderArgs, bad};
 use anyhow::{Context, Result, anyhow};
 use blobby::Vec3;
-use blobby::render::{Animation, Camera, Image, RenderError, RenderOptions, render};
+use blobby::render::{
+    Animation, Camera, Image, RenderError, RenderOptions, Scan, ScanField, TransferFunction,
+    VolumeStyle, render,
+};
 use blobby::scene::CameraSettings;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// What the picture is of.
-enum Subject {
-    /// A scene's field, ray-cast.
-    Field(blobby::field::BoxedField),
+enum Subject<'a> {
+    /// A scene's field (or a scan's isosurface), ray-cast.
+    Field(Box<dyn blobby::field::Field + 'a>),
     /// A mesh, rasterized.
     Mesh(blobby::mesh::Mesh),
+    /// A scan, by volume rendering.
+    Volume(&'a Scan, VolumeStyle),
 }
 
-impl Subject {
+impl Subject<'_> {
     fn render(&self, opts: &RenderOptions, wireframe: bool) -> Result<Image, RenderError> {
         match self {
             Subject::Field(f) => render(f.as_ref(), opts),
             Subject::Mesh(m) => blobby::render::render_mesh(m, opts, wireframe),
+            Subject::Volume(scan, style) => blobby::render::render_volume(scan, style, opts),
         }
     }
+}
+
+/// The largest transfer function file read.
+const MAX_TRANSFER_FILE: u64 = 1 << 20;
+
+/// The volume rendering `a` asks for.
+fn volume_style(a: &RenderArgs, scan: &Scan) -> Result<VolumeStyle> {
+    if a.mip {
+        return Ok(VolumeStyle::MaximumIntensity {
+            window: scan.value_range,
+        });
+    }
+    let name = a.transfer.clone().unwrap_or_else(|| {
+        if scan.value_range.0 < -500.0 {
+            "ct-bone"
+        } else {
+            "mri"
+        }
+        .to_string()
+    });
+    if let Some(tf) = TransferFunction::preset(&name, scan.value_range) {
+        return Ok(VolumeStyle::Direct(tf));
+    }
+    let path = Path::new(&name);
+    let len = std::fs::metadata(path)
+        .map_err(|e| {
+            bad(anyhow!(
+                "--transfer {name}: not a preset (ct-bone, ct-skin, mri), nor a file: {e}"
+            ))
+        })?
+        .len();
+    if len > MAX_TRANSFER_FILE {
+        return Err(bad(anyhow!(
+            "{name}: a transfer function file of {len} bytes is over 1 MiB"
+        )));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| bad(anyhow!("{name}: {e}")))?;
+    TransferFunction::parse(&text, &name)
+        .map(VolumeStyle::Direct)
+        .map_err(bad)
 }
 
 /// Whether `path` names an animated PNG.
@@ -98,28 +144,49 @@ fn camera_of(a: &RenderArgs, scene: Option<&blobby::scene::Scene>) -> Option<Cam
 }
 
 pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
-    check_png(&a.output, &a.scene, true)?;
+    let input = a.scene.as_ref().or(a.volume.as_ref()).ok_or_else(|| {
+        bad(anyhow!(
+            "give a scene or a mesh to render, or --volume SCAN"
+        ))
+    })?;
+    check_png(&a.output, input, true)?;
     for p in [a.depth.as_ref(), a.normals.as_ref()].into_iter().flatten() {
-        check_png(p, &a.scene, false)?;
+        check_png(p, input, false)?;
     }
-    let is_mesh = a
-        .scene
-        .extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| blobby::io::MeshFormat::from_extension(e).is_some());
+    let is_mesh = a.scene.as_ref().is_some_and(|s| {
+        s.extension()
+            .and_then(|e| e.to_str())
+            .is_some_and(|e| blobby::io::MeshFormat::from_extension(e).is_some())
+    });
     if a.wireframe && !is_mesh {
         return Err(bad(anyhow!(
-            "--wireframe draws a mesh's triangles: '{}' is a scene (mesh it first, or render a \
-             .ply, .stl, .obj or .glb)",
-            a.scene.display()
+            "--wireframe draws a mesh's triangles: '{}' is not a mesh (mesh it first, or \
+             render a .ply, .stl, .obj or .glb)",
+            input.display()
         )));
     }
-    let (subject, scene) = if is_mesh {
-        let mesh = blobby::io::read_mesh(&a.scene).map_err(bad)?;
-        (Subject::Mesh(mesh), None)
-    } else {
-        let scene = blobby::scene::load(&a.scene).map_err(bad)?;
-        (Subject::Field(scene.build().map_err(bad)?), Some(scene))
+    let scan = match &a.volume {
+        Some(path) => {
+            let file = blobby::io::read_volume(path, &Default::default()).map_err(bad)?;
+            Some(Scan::new(&file.volume).map_err(|e| bad(anyhow!("{}: {e}", path.display())))?)
+        }
+        None => None,
+    };
+    let (subject, scene) = match (&scan, &a.scene) {
+        (Some(scan), _) => match a.iso {
+            Some(level) => (Subject::Field(Box::new(ScanField::new(scan, level))), None),
+            None => (Subject::Volume(scan, volume_style(a, scan)?), None),
+        },
+        (None, Some(path)) if is_mesh => {
+            let mesh = blobby::io::read_mesh(path).map_err(bad)?;
+            (Subject::Mesh(mesh), None)
+        }
+        (None, Some(path)) => {
+            let scene = blobby::scene::load(path).map_err(bad)?;
+            let field: Box<dyn blobby::field::Field> = scene.build().map_err(bad)?;
+            (Subject::Field(field), Some(scene))
+        }
+        (None, None) => unreachable!("an input was found above"),
     };
     let opts = RenderOptions {
         width: a.size.0,
@@ -138,6 +205,12 @@ pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
         Subject::Mesh(m) => opts
             .camera
             .unwrap_or_else(|| Camera::for_mesh(m, opts.width as f32 / opts.height.max(1) as f32)),
+        Subject::Volume(scan, _) => opts.camera.unwrap_or_else(|| {
+            Camera::framing(
+                &scan.bounds(),
+                opts.width as f32 / opts.height.max(1) as f32,
+            )
+        }),
     };
     let frame = |k: u32, target: &Path| -> Result<Image> {
         let camera = if k == 0 {

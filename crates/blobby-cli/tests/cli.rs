@@ -1198,3 +1198,52 @@ fn contour_and_animate() {
     let out = path("bad.gif");
     refuse(&["animate", "-o", &out], &out, ".apng");
 }
+
+/// `blobby render --volume`: a volume rendering, a maximum intensity projection and an
+/// isosurface of a scan, and bad transfer functions refused with no picture left.
+#[test]
+fn render_volumes() {
+    let d = tmpdir("render-volume");
+    let vol = blobby::phantom::head_phantom([32, 36, 30], [2.0, 2.0, 2.0]);
+    let p = d.join("head.nrrd");
+    blobby::io::nrrd::write_nrrd(&p, &vol).unwrap();
+    let ps = p.to_str().unwrap();
+    let out = |name: &str| d.join(name).to_str().unwrap().to_string();
+    let small = ["--size", "48x40", "--samples", "1"];
+    let mut pictures = Vec::new();
+    for (name, extra) in [
+        ("bone.png", &[][..]),
+        ("skin.png", &["--transfer", "ct-skin"][..]),
+        ("mip.png", &["--mip"][..]),
+        ("iso.png", &["--iso", "300"][..]),
+    ] {
+        let o = out(name);
+        let args = [&["render", "--volume", ps, "-o", &o][..], &small, extra].concat();
+        let r = blobby(&args);
+        assert_eq!(r.status.code(), Some(0), "{args:?}: {}", stderr(&r));
+        let bytes = std::fs::read(&o).unwrap();
+        assert_eq!(&bytes[16..24], &[0, 0, 0, 48, 0, 0, 0, 40]);
+        pictures.push(bytes);
+    }
+    for i in 0..pictures.len() {
+        for j in i + 1..pictures.len() {
+            assert_ne!(pictures[i], pictures[j], "pictures {i} and {j}");
+        }
+    }
+    let tf = d.join("bad.tf");
+    std::fs::write(&tf, "100 1 1 1 0.5\n50 1 1 1 0.5\n").unwrap();
+    let target = out("bad.png");
+    for (args, needle) in [
+        (vec!["--transfer", tf.to_str().unwrap()], "bad.tf:2"),
+        (vec!["--transfer", "bone-ish"], "not a preset"),
+        (vec!["--mip", "--iso", "300"], "--iso"),
+    ] {
+        let all = [&["render", "--volume", ps, "-o", &target][..], &args].concat();
+        let r = blobby(&all);
+        assert_eq!(r.status.code(), Some(2), "{all:?}: {}", stderr(&r));
+        assert!(stderr(&r).contains(needle), "{all:?}: {}", stderr(&r));
+        assert!(!Path::new(&target).exists());
+    }
+    let r = blobby(&["render", "--iso", "300", "-o", &target]);
+    assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
+}

@@ -432,3 +432,72 @@ fn a_rasterized_sphere_is_the_disc_and_bad_meshes_are_refused() {
     let e = render_mesh(&broken, &small, false).unwrap_err().to_string();
     assert!(e.contains("vertex 3"), "{e}");
 }
+
+/// Direct volume rendering of the head phantom: the skull where the phantom puts it (the
+/// isosurface ray-cast from the scan agrees, and the centre's depth is the skull's front), a
+/// maximum intensity projection bright through the skull, and transfer function files read
+/// or refused with the line.
+#[test]
+fn volume_renderings_of_the_head_phantom_show_its_skull() {
+    use blobby::render::{Scan, ScanField, TransferFunction, VolumeStyle, render_volume};
+    // 64 voxels of 3 mm: the phantom's unit cube is 94.5 mm each side of the origin, the
+    // skull's front (semi-axis 0.92 along y) at y = -86.94 mm.
+    let vol = blobby::phantom::head_phantom([64, 64, 64], [3.0; 3]);
+    let scan = Scan::new(&vol).unwrap();
+    let opts = RenderOptions {
+        width: 96,
+        height: 96,
+        samples: 1,
+        camera: Some(looking_at_origin(600.0, 30.0)),
+        ..Default::default()
+    };
+    let bone = TransferFunction::preset("ct-bone", scan.value_range).unwrap();
+    let dvr = render_volume(&scan, &VolumeStyle::Direct(bone), &opts).unwrap();
+    let iso = render(
+        &ScanField::new(&scan, blobby::phantom::BONE_HU as f32),
+        &opts,
+    )
+    .unwrap();
+    let mask = |i: &Image| i.coverage.iter().map(|&c| c > 0.5).collect::<Vec<_>>();
+    let score = iou(&mask(&dvr), &mask(&iso));
+    assert!(score > 0.95, "intersection over union {score}");
+    let centre = 48 * 96 + 48;
+    let front = 600.0 - 0.92 * 94.5;
+    for (what, d) in [
+        ("volume", dvr.depth[centre]),
+        ("isosurface", iso.depth[centre]),
+    ] {
+        assert!(
+            (d - front).abs() < 4.5,
+            "{what}: depth {d}, the skull at {front}"
+        );
+    }
+    assert_eq!(dvr.coverage[0], 0.0, "a corner sees past the head");
+    let mip = render_volume(
+        &scan,
+        &VolumeStyle::MaximumIntensity {
+            window: scan.value_range,
+        },
+        &opts,
+    )
+    .unwrap();
+    let grey = |i: &Image, k: usize| i.rgb[3 * k] as u32;
+    assert!(grey(&mip, centre) > 200, "{}", grey(&mip, centre));
+    let tf =
+        TransferFunction::parse("# bone\n150 1 1 1 0\n400, 0.9, 0.9, 0.8, 0.8\n", "t.tf").unwrap();
+    assert_eq!(tf.points.len(), 2);
+    for (text, words) in [
+        ("150 1 1 1\n400 1 1 1 1\n", &["t.tf:1", "5 numbers"][..]),
+        ("150 1 1 1 0\n100 1 1 1 1\n", &["t.tf:2", "increase"]),
+        ("150 1 1 1 0\n400 2 1 1 1\n", &["t.tf:2", "0 to 1"]),
+        ("150 1 1 one 0\n", &["t.tf:1", "one"]),
+        ("150 1 1 1 0\n", &["at least 2"]),
+    ] {
+        let e = TransferFunction::parse(text, "t.tf")
+            .unwrap_err()
+            .to_string();
+        for w in words {
+            assert!(e.contains(w), "{text:?}: {e:?} lacks {w:?}");
+        }
+    }
+}

@@ -23,9 +23,11 @@
 mod raster;
 mod shade;
 mod trace;
+mod volume;
 
 pub use raster::{mesh_bounds, render_mesh};
 pub use trace::{Hit, Tracer};
+pub use volume::{Scan, ScanField, TransferFunction, VolumeStyle, render_volume};
 
 pub(crate) use shade::to_srgb8;
 
@@ -504,19 +506,20 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
     Ok(fill_image(w, h, opts, &frame, |_, _, _, _, dir| {
         let hit = tracer.first_hit(camera.eye, dir)?;
         let c = shade::surface(&lights, &hit, dir, opts, &shadowed);
-        Some((hit, c))
+        Some((Some(hit), c))
     }))
 }
 
 /// The image whose sample `(sx, sy)` of pixel `(x, y)`, seen along the unit direction
-/// `dir`, is what `sample(x, y, sx, sy, dir)` gives (a hit and its colour) or the
-/// background; rows in parallel, reporting progress.
+/// `dir`, is what `sample(x, y, sx, sy, dir)` gives (its colour, and the surface it shows if
+/// any: a volume may colour a sample without one) or the background; rows in parallel,
+/// reporting progress.
 fn fill_image(
     w: u32,
     h: u32,
     opts: &RenderOptions,
     frame: &Frame,
-    sample: impl Fn(usize, usize, usize, usize, Vec3) -> Option<(Hit, Vec3)> + Sync,
+    sample: impl Fn(usize, usize, usize, usize, Vec3) -> Option<(Option<Hit>, Vec3)> + Sync,
 ) -> Image {
     use rayon::prelude::*;
     let n = opts.samples;
@@ -548,9 +551,11 @@ fn fill_image(
                         let dir = camera_ray(px, py);
                         sum += match sample(x, y, sx as usize, sy as usize, dir) {
                             Some((hit, c)) => {
-                                hits += 1;
-                                t_sum += hit.t;
-                                n_sum += hit.normal;
+                                if let Some(hit) = hit {
+                                    hits += 1;
+                                    t_sum += hit.t;
+                                    n_sum += hit.normal;
+                                }
                                 c
                             }
                             None => shade::background(py / h as f32),

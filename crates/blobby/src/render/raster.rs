@@ -382,7 +382,7 @@ pub fn render_mesh(
         if wireframe && near_edge < line {
             c = c * 0.25 + Vec3::splat(0.01) * 0.75;
         }
-        Some((hit, c))
+        Some((Some(hit), c))
     }))
 }
 
