@@ -157,6 +157,10 @@ pub struct RenderArgs {
     /// No shadows.
     #[arg(long)]
     pub no_shadows: bool,
+    /// Ambient occlusion by this many rays a sample (0 to 256; ray-cast scenes and
+    /// isosurfaces; 16 is a good start).
+    #[arg(long, default_value_t = 0)]
+    pub ao: u32,
     /// Draw the mesh's triangle edges over it (meshes only).
     #[arg(long)]
     pub wireframe: bool,

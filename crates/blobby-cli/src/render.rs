@@ -194,8 +194,14 @@ pub fn render_command(a: &RenderArgs, quiet: bool) -> Result<()> {
         samples: a.samples,
         camera: camera_of(a, scene.as_ref()),
         shadows: !a.no_shadows,
+        ambient_occlusion: a.ao,
         ..Default::default()
     };
+    if a.ao > 0 && !matches!(subject, Subject::Field(_)) {
+        return Err(bad(anyhow!(
+            "--ao darkens what rays cast against a field see: give a scene, or --volume with --iso"
+        )));
+    }
     let failed = |e: RenderError| match e {
         RenderError::Io(_) => anyhow::Error::new(e),
         e => bad(e),

@@ -1094,8 +1094,21 @@ fn render_meshes_scene_cameras_and_animated_pngs() {
     refuse(
         &["render", s, "-o", &out, "--wireframe"],
         &out,
-        &["--wireframe", "scene"],
+        &["--wireframe", "not a mesh"],
     );
+    refuse(
+        &["render", ply.to_str().unwrap(), "-o", &out, "--ao", "4"],
+        &out,
+        &["--ao"],
+    );
+    refuse(
+        &["render", s, "-o", &out, "--ao", "1000"],
+        &out,
+        &["ambient occlusion"],
+    );
+    let ao = png("ao.png");
+    run(&[&["render", s, "-o", &ao, "--ao", "8"][..], &small].concat());
+    assert_ne!(std::fs::read(&ao).unwrap(), std::fs::read(&own).unwrap());
     let broken = d.join("broken.ply");
     std::fs::write(&broken, "ply\nformat ascii 1.0\nelement vertex 1\n").unwrap();
     refuse(

@@ -501,3 +501,130 @@ fn volume_renderings_of_the_head_phantom_show_its_skull() {
         }
     }
 }
+
+/// Small pictures compared with references kept in `tests/data/reference/` (PSNR at least
+/// 40 dB: a change of shading shows, a last-bit difference of another libm does not). With
+/// `BLOBBY_REGENERATE=1` the references are written anew.
+#[test]
+fn pictures_match_their_references() {
+    use blobby::extract::{ExtractOptions, extract_field};
+    use blobby::render::render_mesh;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/reference");
+    let opts = RenderOptions {
+        width: 120,
+        height: 90,
+        samples: 2,
+        ..Default::default()
+    };
+    let load = |name: &str| {
+        let scene = blobby::scene::load(&examples().join(name)).unwrap();
+        (scene.build().unwrap(), scene)
+    };
+    let mut pictures: Vec<(&str, Image)> = Vec::new();
+    for name in ["figure.toml", "csg.toml", "shapes.toml"] {
+        let (field, scene) = load(name);
+        let opts = RenderOptions {
+            camera: scene.camera.map(|c| c.camera()),
+            ..opts.clone()
+        };
+        pictures.push((name, render(field.as_ref(), &opts).unwrap()));
+    }
+    let (field, scene) = load("blobs.toml");
+    let mesh = extract_field(
+        field.as_ref(),
+        scene.resolution_or_default(),
+        &ExtractOptions::default(),
+    )
+    .unwrap();
+    pictures.push(("blobs mesh", render_mesh(&mesh, &opts, true).unwrap()));
+    for (name, image) in pictures {
+        let file = dir.join(format!("{}.png", name.replace(['.', ' '], "-")));
+        if std::env::var_os("BLOBBY_REGENERATE").is_some() {
+            std::fs::create_dir_all(&dir).unwrap();
+            let mut out = std::fs::File::create(&file).unwrap();
+            image.write_png(&mut out).unwrap();
+            continue;
+        }
+        let decoder = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display())),
+        ));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        let info = reader.next_frame(&mut buf).unwrap();
+        assert_eq!(
+            (info.width, info.height),
+            (image.width, image.height),
+            "{name}"
+        );
+        let reference = Image {
+            rgb: buf[..info.buffer_size()].to_vec(),
+            ..image.clone()
+        };
+        let p = psnr(&image, &reference);
+        assert!(
+            p >= 40.0,
+            "{name}: PSNR {p:.1} dB against {}",
+            file.display()
+        );
+    }
+}
+
+/// Ambient occlusion darkens where a ball sits on a slab, brightens nothing, and is the same
+/// picture on one thread or two; too many rays are refused.
+#[test]
+fn ambient_occlusion_darkens_the_contact() {
+    use blobby::field::{Csg, CsgOp, Transformed};
+    let ball = Transformed::new(
+        Box::new(Sdf::Sphere { radius: 1.0 }),
+        Vec3::new(0.0, 0.0, 1.0),
+        blobby::glam::Quat::IDENTITY,
+        Vec3::ONE,
+    );
+    let slab = Transformed::new(
+        Box::new(Sdf::Box {
+            half: Vec3::new(3.0, 3.0, 0.25),
+        }),
+        Vec3::new(0.0, 0.0, -0.25),
+        blobby::glam::Quat::IDENTITY,
+        Vec3::ONE,
+    );
+    let field = Csg::new(CsgOp::Union, vec![Box::new(ball), Box::new(slab)]);
+    let opts = |ao: u32| RenderOptions {
+        width: 96,
+        height: 72,
+        samples: 1,
+        ambient_occlusion: ao,
+        camera: Some(Camera {
+            eye: Vec3::new(0.0, -7.0, 2.5),
+            target: Vec3::new(0.0, 0.0, 0.5),
+            up: Vec3::Z,
+            fov_y: 35.0,
+        }),
+        ..Default::default()
+    };
+    let plain = render(&field, &opts(0)).unwrap();
+    let lit = render(&field, &opts(32)).unwrap();
+    let sum = |i: &Image, k: usize| {
+        i.rgb[3 * k..3 * k + 3]
+            .iter()
+            .map(|&c| c as i32)
+            .sum::<i32>()
+    };
+    let mut darker = 0;
+    for k in 0..plain.coverage.len() {
+        assert!(
+            sum(&lit, k) <= sum(&plain, k) + 1,
+            "pixel {k} brighter with occlusion"
+        );
+        darker += (sum(&lit, k) + 6 < sum(&plain, k)) as usize;
+    }
+    assert!(darker > 40, "{darker} pixels darker");
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| render(&field, &opts(32)).unwrap());
+    assert_eq!(two, lit);
+    let e = render(&field, &opts(blobby::render::MAX_AO_RAYS + 1)).unwrap_err();
+    assert!(e.to_string().contains("ambient occlusion"), "{e}");
+}

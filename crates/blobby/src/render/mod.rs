@@ -42,6 +42,8 @@ pub const MAX_SIDE: u32 = 16384;
 pub const MAX_PIXELS: u64 = 1 << 26;
 /// The most samples per pixel along each axis (16 × 16).
 pub const MAX_SAMPLES: u32 = 16;
+/// The most ambient occlusion rays per sample.
+pub const MAX_AO_RAYS: u32 = 256;
 
 /// What went wrong.
 #[derive(Debug, Error)]
@@ -145,6 +147,10 @@ pub struct RenderOptions {
     pub camera: Option<Camera>,
     /// Shadows from the key light.
     pub shadows: bool,
+    /// Rays a sample casts for ambient occlusion (0 to [`MAX_AO_RAYS`]; 0, the default, for
+    /// none): each hit dims its ambient and fill light by the share of them that meet the
+    /// surface within a tenth of the camera's distance to its target. Ray casting only.
+    pub ambient_occlusion: u32,
     /// The surface's colour (linear RGB).
     pub color: Vec3,
     /// Sphere tracing where the field is a distance bound ([`Field::lipschitz`]); off, rays
@@ -162,6 +168,7 @@ impl std::fmt::Debug for RenderOptions {
             .field("samples", &self.samples)
             .field("camera", &self.camera)
             .field("shadows", &self.shadows)
+            .field("ambient_occlusion", &self.ambient_occlusion)
             .field("color", &self.color)
             .field("sphere_tracing", &self.sphere_tracing)
             .finish_non_exhaustive()
@@ -176,6 +183,7 @@ impl Default for RenderOptions {
             samples: 2,
             camera: None,
             shadows: true,
+            ambient_occlusion: 0,
             color: Vec3::new(0.62, 0.66, 0.74),
             sphere_tracing: true,
             progress: None,
@@ -403,6 +411,12 @@ fn check(opts: &RenderOptions) -> Result<(), RenderError> {
             opts.samples
         )));
     }
+    if opts.ambient_occlusion > MAX_AO_RAYS {
+        return Err(RenderError::Input(format!(
+            "{} ambient occlusion rays a sample: give 0 to {MAX_AO_RAYS}",
+            opts.ambient_occlusion
+        )));
+    }
     if !opts.color.is_finite() || opts.color.min_element() < 0.0 {
         return Err(RenderError::Input(
             "the surface colour must be finite and not negative".into(),
@@ -503,11 +517,40 @@ pub fn render(field: &dyn Field, opts: &RenderOptions) -> Result<Image, RenderEr
     let frame = Frame::new(&camera, w, h);
     let lights = shade::Lights::new(&frame);
     let shadowed = |hit: &Hit, d: Vec3| tracer.shadowed(hit, d);
-    Ok(fill_image(w, h, opts, &frame, |_, _, _, _, dir| {
+    let sky = hemisphere(opts.ambient_occlusion);
+    // Occluders within a tenth of the distance to the target.
+    let reach = 0.1 * (camera.target - camera.eye).length();
+    let n = opts.samples as usize;
+    Ok(fill_image(w, h, opts, &frame, |x, y, sx, sy, dir| {
         let hit = tracer.first_hit(camera.eye, dir)?;
-        let c = shade::surface(&lights, &hit, dir, opts, &shadowed);
+        let occlusion = if sky.is_empty() {
+            0.0
+        } else {
+            // The directions about the normal, turned by an angle fixed by the sample (the
+            // same picture on any number of threads, noise instead of bands).
+            let s = ((y * n + sy) * w as usize * n + x * n + sx) as u64;
+            let turn = (s.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 40) as f32 / (1u64 << 24) as f32;
+            let q = glam::Quat::from_rotation_arc(Vec3::Z, hit.normal)
+                * glam::Quat::from_rotation_z(std::f32::consts::TAU * turn);
+            let dirs: Vec<Vec3> = sky.iter().map(|&d| q * d).collect();
+            tracer.occlusion(&hit, &dirs, reach)
+        };
+        let c = shade::surface(&lights, &hit, dir, opts, &shadowed, occlusion);
         Some((Some(hit), c))
     }))
+}
+
+/// `n` directions on the hemisphere about +z, cosine-weighted (a spiral of equal areas of
+/// the disc, lifted onto the hemisphere).
+fn hemisphere(n: u32) -> Vec<Vec3> {
+    let golden = std::f32::consts::PI * (3.0 - 5.0f32.sqrt());
+    (0..n)
+        .map(|k| {
+            let r = ((k as f32 + 0.5) / n as f32).sqrt();
+            let a = golden * k as f32;
+            Vec3::new(r * a.cos(), r * a.sin(), (1.0 - r * r).max(0.0).sqrt())
+        })
+        .collect()
 }
 
 /// The image whose sample `(sx, sy)` of pixel `(x, y)`, seen along the unit direction

@@ -378,7 +378,7 @@ pub fn render_mesh(
                 .as_ref()
                 .is_some_and(|m| m.shadowed(hit.p, hit.normal))
         };
-        let mut c = shade::surface(&lights, &hit, dir, opts, &shadowed);
+        let mut c = shade::surface(&lights, &hit, dir, opts, &shadowed, 0.0);
         if wireframe && near_edge < line {
             c = c * 0.25 + Vec3::splat(0.01) * 0.75;
         }

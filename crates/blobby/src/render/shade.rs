@@ -48,19 +48,24 @@ impl Lights {
 }
 
 /// The colour (linear) of the surface at `hit`, seen along `dir`; `shadowed(hit, d)` says
-/// whether the light from the unit direction `d` is blocked there.
+/// whether the light from the unit direction `d` is blocked there, and `occlusion` is the
+/// share of the sky it does not see (0 without ambient occlusion): it dims the ambient light
+/// and the fill (which stands for light from all around).
 pub(super) fn surface(
     lights: &Lights,
     hit: &Hit,
     dir: Vec3,
     opts: &RenderOptions,
     shadowed: &dyn Fn(&Hit, Vec3) -> bool,
+    occlusion: f32,
 ) -> Vec3 {
     let n = hit.normal;
     let albedo = opts.color;
+    let open = 1.0 - occlusion.clamp(0.0, 1.0);
     // Light from the sky above and the ground below.
-    let mut c = albedo * (0.10 + 0.08 * n.z);
-    for light in &lights.lights {
+    let mut c = albedo * (0.10 + 0.08 * n.z) * open;
+    for (k, light) in lights.lights.iter().enumerate() {
+        let seen = if k == 0 { 1.0 } else { 0.3 + 0.7 * open };
         let ndl = n.dot(light.dir);
         if ndl <= 0.0 {
             continue;
@@ -70,7 +75,7 @@ pub(super) fn surface(
         }
         let h = (light.dir - dir).normalize_or_zero();
         let spec = n.dot(h).max(0.0).powf(48.0) * 0.35;
-        c += light.color * (albedo * ndl + Vec3::splat(spec));
+        c += light.color * (albedo * ndl + Vec3::splat(spec)) * seen;
     }
     c
 }

@@ -135,6 +135,21 @@ impl<'a> Tracer<'a> {
             .is_some()
     }
 
+    /// The share of the directions `dirs` (unit, on the hemisphere about `hit`'s normal)
+    /// along which the surface is met within `reach` of `hit`: its ambient occlusion.
+    pub fn occlusion(&self, hit: &Hit, dirs: &[Vec3], reach: f32) -> f32 {
+        if dirs.is_empty() {
+            return 0.0;
+        }
+        let base = SHADOW_FOOTPRINTS * self.footprint(hit.t);
+        let o = hit.p + hit.normal * (2.0 * base);
+        let blocked = dirs
+            .iter()
+            .filter(|&&d| self.cast(o, d, reach, base, MAX_SHADOW_SEGMENTS).is_some())
+            .count();
+        blocked as f32 / dirs.len() as f32
+    }
+
     /// The footprint of a pixel at distance `t` from the eye.
     pub fn footprint(&self, t: f32) -> f32 {
         (t * self.pixel * 0.5).max(self.floor)
