@@ -59,8 +59,9 @@ pub enum Command {
     /// Mesh one scene or volume with every method and compare them: time, vertices,
     /// triangles, triangle quality, distance to a fine MC33 reference, validation.
     Compare(CompareArgs),
-    /// Render a scene to a PNG image by casting rays against its field (no mesh), or a mesh
-    /// (.ply, .stl, .obj, .glb) by rasterizing it: shaded, with shadows and antialiasing.
+    /// Render a scene to a PNG image by casting rays against its field (no mesh), a mesh
+    /// (.ply, .stl, .obj, .glb) by rasterizing it, or a scan (--volume) by volume rendering:
+    /// shaded, with shadows and antialiasing.
     Render(RenderArgs),
     /// Contour a 2D scene (circles, capsules, boxes) by marching squares: an SVG of filled
     /// regions and lines, or a PNG of the field shaded with its contour drawn.
