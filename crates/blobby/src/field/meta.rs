@@ -499,10 +499,13 @@ struct Active {
     t_in: f32,
     t_out: f32,
     index: u32,
-    /// For a ball, where the ray passes closest to its centre, and the squared distance
-    /// there: the squared distance at `t` is `h2 + |dir|² (t - tc)²`.
+    /// For a ball or an ellipsoid, where the ray passes closest to its centre in the
+    /// element's distance frame (an ellipsoid's scaled by its size), the squared distance
+    /// there, and the squared length of the ray's direction in that frame: the squared
+    /// distance at `t` is `h2 + a2 (t - tc)²`.
     tc: f32,
     h2: f32,
+    a2: f32,
 }
 
 thread_local! {
@@ -577,12 +580,11 @@ impl RayField for MetaAlong<'_> {
     fn value(&self, t: f32) -> f32 {
         let p = self.ray.at(t);
         let k = &self.field.kernel;
-        let a2 = self.ray.dir.length_squared();
         let sum: f32 = self
             .reaching(t, t)
             .map(|(a, e)| {
-                if e.kind == MetaKind::Ball {
-                    let d2 = a.h2 + a2 * (t - a.tc) * (t - a.tc);
+                if a.a2 > 0.0 {
+                    let d2 = a.h2 + a.a2 * (t - a.tc) * (t - a.tc);
                     e.s * k.eval(d2 * e.inv_r2).0
                 } else {
                     e.contribution(k, p)
@@ -594,15 +596,15 @@ impl RayField for MetaAlong<'_> {
     fn range(&self, a: f32, b: f32) -> Interval {
         let bx = self.ray.segment_box(a, b);
         let k = &self.field.kernel;
-        let a2 = self.ray.dir.length_squared();
         let (mut lo, mut hi) = (0.0f32, 0.0f32);
         for (act, e) in self.reaching(a, b) {
-            let r = if e.kind == MetaKind::Ball {
-                // The nearest and farthest points of the segment from the centre.
+            let r = if act.a2 > 0.0 {
+                // The nearest and farthest points of the segment from the centre (in the
+                // element's distance frame).
                 let near = act.tc.clamp(a, b) - act.tc;
                 let far = if act.tc - a > b - act.tc { a } else { b } - act.tc;
-                let kmax = k.eval((act.h2 + a2 * near * near) * e.inv_r2).0;
-                let kmin = k.eval((act.h2 + a2 * far * far) * e.inv_r2).0;
+                let kmax = k.eval((act.h2 + act.a2 * near * near) * e.inv_r2).0;
+                let kmin = k.eval((act.h2 + act.a2 * far * far) * e.inv_r2).0;
                 if e.s >= 0.0 {
                     Interval::new(e.s * kmin, e.s * kmax)
                 } else {
@@ -875,12 +877,31 @@ impl Field for MetaGroupField {
         let mut active = ACTIVE.with(|a| a.borrow_mut().pop()).unwrap_or_default();
         active.clear();
         let inv = ray.dir.recip();
+        let support = self.kernel.support();
         let meet = |i: u32, active: &mut Vec<Active>| {
             let e = &self.prep[i as usize];
-            let span = if e.kind == MetaKind::Ball {
-                sphere_span(ray, e.center, 0.5 * e.support.size().x)
-            } else {
-                slab_span(ray, inv, &e.support).map(|(t_in, t_out)| (t_in, t_out, 0.0, 0.0))
+            let (span, a2) = match e.kind {
+                MetaKind::Ball => (
+                    sphere_span(ray, e.center, 0.5 * e.support.size().x),
+                    ray.dir.length_squared(),
+                ),
+                MetaKind::Ellipsoid => {
+                    // The ray in the ellipsoid's distance frame, where it is a ball.
+                    let local = Ray {
+                        origin: (e.inv_rot * (ray.origin - e.center)) * e.inv_size,
+                        dir: (e.inv_rot * ray.dir) * e.inv_size,
+                        ..*ray
+                    };
+                    let reach = support / e.inv_r2.sqrt() * (1.0 + 1e-4);
+                    (
+                        sphere_span(&local, Vec3::ZERO, reach),
+                        local.dir.length_squared(),
+                    )
+                }
+                _ => (
+                    slab_span(ray, inv, &e.support).map(|(t_in, t_out)| (t_in, t_out, 0.0, 0.0)),
+                    0.0,
+                ),
             };
             if let Some((t_in, t_out, tc, h2)) = span {
                 active.push(Active {
@@ -889,6 +910,7 @@ impl Field for MetaGroupField {
                     index: i,
                     tc,
                     h2,
+                    a2,
                 });
             }
         };
