@@ -299,10 +299,7 @@ impl<'w> Animation<'w> {
                  frame, at 1 to 1000 a second"
             )));
         }
-        let mut enc = png::Encoder::new(w, width, height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        let mut enc = encoder(w, width, height, png::ColorType::Rgb, png::BitDepth::Eight);
         enc.set_animated(frames, 0).map_err(png_error)?;
         enc.set_frame_delay(1, fps as u16).map_err(png_error)?;
         let writer = enc.write_header().map_err(png_error)?;
@@ -317,10 +314,7 @@ impl<'w> Animation<'w> {
 
     /// A PNG of one still frame (not animated), to [`Animation::push`] once.
     pub fn still(w: &'w mut dyn Write, width: u32, height: u32) -> Result<Self, RenderError> {
-        let mut enc = png::Encoder::new(w, width, height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
-        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+        let enc = encoder(w, width, height, png::ColorType::Rgb, png::BitDepth::Eight);
         let writer = enc.write_header().map_err(png_error)?;
         Ok(Self {
             writer,
@@ -364,6 +358,23 @@ impl<'w> Animation<'w> {
     }
 }
 
+/// A PNG encoder of `color` at `depth`; 8-bit RGB is marked sRGB.
+fn encoder<W: Write>(
+    w: W,
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+) -> png::Encoder<'static, W> {
+    let mut enc = png::Encoder::new(w, width, height);
+    enc.set_color(color);
+    enc.set_depth(depth);
+    if color == png::ColorType::Rgb && depth == png::BitDepth::Eight {
+        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
+    }
+    enc
+}
+
 fn write_png(
     w: &mut dyn Write,
     width: u32,
@@ -372,12 +383,7 @@ fn write_png(
     depth: png::BitDepth,
     data: &[u8],
 ) -> Result<(), RenderError> {
-    let mut enc = png::Encoder::new(w, width, height);
-    enc.set_color(color);
-    enc.set_depth(depth);
-    if color == png::ColorType::Rgb && depth == png::BitDepth::Eight {
-        enc.set_source_srgb(png::SrgbRenderingIntent::Perceptual);
-    }
+    let enc = encoder(w, width, height, color, depth);
     let mut writer = enc.write_header().map_err(png_error)?;
     writer.write_image_data(data).map_err(png_error)?;
     writer.finish().map_err(png_error)?;
